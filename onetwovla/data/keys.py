@@ -28,6 +28,7 @@ key                            dtype    shape                   meaning
 ``info.state_history_dropped`` bool     (B,)                    proprio history replaced by the current state
 ``info.episode``               int64    (B,)                    episode index (-1 for vision-language samples)
 ``info.frame``                 int64    (B,)                    frame index within the episode
+``info.source``                int64    (B,)                    index of the dataset the sample came from
 =============================  =======  ======================  ==============================================
 
 Object rows (``observation.objects``): column ``OBJ_CATEGORY`` holds the integer category id of the
@@ -67,6 +68,7 @@ ACTION_FROZEN = "info.action_frozen"
 STATE_HISTORY_DROPPED = "info.state_history_dropped"
 EPISODE = "info.episode"
 FRAME = "info.frame"
+SOURCE = "info.source"
 
 # decision labels
 BOA = 0
@@ -81,4 +83,4 @@ OBJ_FEATURES = 2
 OBSERVATION_KEYS = (IMAGES, REF_IMAGES, OBJECTS, REF_OBJECTS, STATE)
 TEXT_KEYS = (PREFIX_TOKENS, PREFIX_MASK, SUFFIX_TOKENS, SUFFIX_MASK)
 TARGET_KEYS = (DECISION, REASONING_MASK, ACTION, ACTION_IS_PAD, ACTION_MASK)
-INFO_KEYS = (CASE, ACTION_FROZEN, STATE_HISTORY_DROPPED, EPISODE, FRAME)
+INFO_KEYS = (CASE, ACTION_FROZEN, STATE_HISTORY_DROPPED, EPISODE, FRAME, SOURCE)

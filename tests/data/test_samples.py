@@ -1,0 +1,233 @@
+import numpy as np
+import pytest
+import torch
+from torchrl.data import LazyMemmapStorage
+
+from onetwovla.data import keys
+from onetwovla.data.samples import (
+    FrameSource,
+    SampleConfig,
+    TrainingSampler,
+    compute_stats,
+    stats_from_json,
+    stats_to_json,
+)
+from onetwovla.data.supervision import Case, SupervisionConfig
+from onetwovla.data.synthetic import grounding_annotation, long_horizon_annotation, vision_language_annotation
+from onetwovla.data.tokenizer import OneTwoTokenizer
+
+H = 8
+ANNS = [
+    long_horizon_annotation(0, 60),
+    long_horizon_annotation(1, 48, "question"),
+    grounding_annotation(2, 30),
+]
+
+
+def _episode(n, ep, k=3, d_obj=5, robot=True):
+    """Arrays whose values encode (episode, frame): proprio[t] = t, action[t] = 1000 * ep + t,
+    image pixel = (t + 50 * camera) % 256, object feature col 2 = t."""
+    t = np.arange(n, dtype=np.float32)
+    images = np.zeros((n, 2, H, H, 3), np.uint8)
+    for c in range(2):
+        images[:, c] = ((np.arange(n) + 50 * c) % 256).astype(np.uint8)[:, None, None, None]
+    objects = np.zeros((n, k, d_obj), np.float32)
+    objects[:, :, 0] = np.arange(1, k + 1)
+    objects[:, :, 1] = 1.0
+    objects[:, :, 2] = t[:, None]
+    out = {"images": images, "objects": objects}
+    if robot:
+        out["proprio"] = np.repeat(t[:, None], 7, axis=1)
+        out["action"] = np.repeat((1000 * ep + t)[:, None], 7, axis=1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tok():
+    corpus = [a.intervals[i].updated.render() for a in ANNS[:2] for i in (0, 2)] + [
+        a.instruction for a in ANNS
+    ]
+    return OneTwoTokenizer.build(corpus, vocab_size=500)
+
+
+@pytest.fixture(scope="module")
+def robot_source():
+    return FrameSource.from_episodes("robot", [_episode(a.num_frames, a.episode) for a in ANNS], ANNS)
+
+
+@pytest.fixture(scope="module")
+def vl_source():
+    anns = [vision_language_annotation(0, 4), vision_language_annotation(1, 3)]
+    return FrameSource.from_episodes("vl", [_episode(a.num_frames, 0, k=2, robot=False) for a in anns], anns)
+
+
+def test_batch_schema(tok, robot_source):
+    s = TrainingSampler([robot_source], tok, SampleConfig(action_horizon=6, seed=0))
+    assert isinstance(s.buffer.storage, LazyMemmapStorage) and len(s) == 138
+    b = s.sample(32)
+    expected = {
+        keys.IMAGES: (torch.uint8, (32, 2, 3, H, H)),
+        keys.REF_IMAGES: (torch.uint8, (32, 2, 3, H, H)),
+        keys.OBJECTS: (torch.float32, (32, 3, 5)),
+        keys.REF_OBJECTS: (torch.float32, (32, 3, 5)),
+        keys.STATE: (torch.float32, (32, 3, 7)),
+        keys.ACTION: (torch.float32, (32, 6, 7)),
+        keys.ACTION_IS_PAD: (torch.bool, (32, 6)),
+    }
+    for k, (dtype, shape) in expected.items():
+        assert b[k].dtype == dtype and tuple(b[k].shape) == shape, k
+    for k in (*keys.TEXT_KEYS, keys.REASONING_MASK):
+        assert b[k].shape[0] == 32 and b[k].ndim == 2
+    for k in (keys.DECISION, keys.CASE, keys.EPISODE, keys.FRAME, keys.SOURCE):
+        assert b[k].dtype == torch.int64 and b[k].shape == (32,)
+    for k in (keys.ACTION_MASK, keys.ACTION_FROZEN, keys.STATE_HISTORY_DROPPED):
+        assert b[k].dtype == torch.bool
+
+
+def test_values_follow_the_rules(tok, robot_source):
+    cfg = SampleConfig(action_horizon=8, seed=3)
+    s = TrainingSampler([robot_source], tok, cfg)
+    for _ in range(4):
+        b = s.sample(64)
+        for i in range(64):
+            ep, t = int(b[keys.EPISODE][i]), int(b[keys.FRAME][i])
+            ann = ANNS[ep]
+            n = ann.num_frames
+            # images / objects at t
+            assert (
+                int(b[keys.IMAGES][i, 0, 0, 0, 0]) == t % 256
+                and int(b[keys.IMAGES][i, 1, 0, 0, 0]) == (t + 50) % 256
+            )
+            assert float(b[keys.OBJECTS][i, 0, 2]) == t
+            ref = int(b[keys.REF_IMAGES][i, 0, 0, 0, 0])
+            assert float(b[keys.REF_OBJECTS][i, 0, 2]) == ref
+            case = Case(int(b[keys.CASE][i]))
+            _, iv = ann.interval_at(t)
+            if case in (Case.ACT_FRESH, Case.ACT_FINAL, Case.QUESTION_ACT, Case.GROUNDING_ACT):
+                assert iv.start <= ref <= t
+            elif case in (Case.FIRST_REASON, Case.QUESTION_ASK, Case.QUESTION_WAIT, Case.QUESTION_REASON):
+                assert ref == t
+            elif case == Case.OUTDATED_BOR:
+                assert iv.outdated_reference[0] <= ref < iv.outdated_reference[1]
+            elif iv.reference is not None:
+                assert iv.reference[0] <= ref < iv.reference[1]
+            # proprio history (values are frame numbers)
+            st = b[keys.STATE][i, :, 0].tolist()
+            assert st[-1] == t and st == sorted(st)
+            if bool(b[keys.STATE_HISTORY_DROPPED][i]):
+                assert st == [t, t, t]
+            else:
+                assert st[0] >= t - 5 and st[1] >= t - 1 and st[0] >= min(ref, t)
+            # action chunk
+            a = b[keys.ACTION][i, :, 0].tolist()
+            pad = b[keys.ACTION_IS_PAD][i].tolist()
+            assert pad == [t + k >= n for k in range(8)]
+            if bool(b[keys.ACTION_FROZEN][i]):
+                assert a == [1000 * ep + t] * 8
+            else:
+                assert a == [1000 * ep + min(t + k, n - 1) for k in range(8)]
+            # text
+            pm = b[keys.PREFIX_MASK][i]
+            npre = int(pm.sum())
+            assert (
+                b[keys.PREFIX_TOKENS][i, 0] == tok.bos_id and b[keys.PREFIX_TOKENS][i, npre - 1] == tok.eop_id
+            )
+            assert not pm[npre:].any()
+            d = int(b[keys.DECISION][i])
+            first = int(b[keys.SUFFIX_TOKENS][i, 0])
+            assert first == (tok.bor_id if d == keys.BOR else tok.boa_id)
+            rmask = b[keys.REASONING_MASK][i]
+            assert not rmask[0]
+            if case in (Case.REASON, Case.FIRST_REASON, Case.QUESTION_ASK, Case.QUESTION_REASON):
+                nsuf = int(b[keys.SUFFIX_MASK][i].sum())
+                assert b[keys.SUFFIX_TOKENS][i, nsuf - 1] == tok.eos_id and rmask[1:nsuf].all()
+                assert not b[keys.ACTION_MASK][i]
+            else:
+                assert not rmask.any()
+            if case == Case.ACT_STALE:
+                assert d == keys.IGNORE and b[keys.ACTION_MASK][i]
+            if case == Case.OUTDATED_BOR:
+                assert d == keys.BOR and not b[keys.ACTION_MASK][i] and int(b[keys.SUFFIX_MASK][i].sum()) == 1
+
+
+def test_prefix_text_decodes(tok, robot_source):
+    s = TrainingSampler([robot_source], tok, SampleConfig(seed=1))
+    b = s.sample(16)
+    for i in range(16):
+        text = tok.decode(b[keys.PREFIX_TOKENS][i].tolist())
+        assert text.startswith("Instruction: ")
+
+
+def test_deterministic(tok, robot_source, vl_source):
+    cfg = SampleConfig(seed=7, vl_ratio=0.3)
+    a = TrainingSampler([robot_source, vl_source], tok, cfg).sample(40)
+    b = TrainingSampler([robot_source, vl_source], tok, cfg).sample(40)
+    for k in a.keys():
+        assert torch.equal(a[k], b[k]), k
+    c = TrainingSampler([robot_source, vl_source], tok, SampleConfig(seed=8, vl_ratio=0.3)).sample(40)
+    assert not torch.equal(a[keys.FRAME], c[keys.FRAME])
+
+
+def test_vision_language_mixture(tok, robot_source, vl_source):
+    s = TrainingSampler([robot_source, vl_source], tok, SampleConfig(seed=2, vl_ratio=0.25))
+    assert s.num_vl_frames == 7 and s.num_robot_frames == 138
+    b = s.sample(2000)
+    vl = b[keys.EPISODE] == -1
+    n = int(vl.sum())
+    assert abs(n - 500) <= 4.5 * np.sqrt(2000 * 0.25 * 0.75)
+    assert (b[keys.CASE][vl] == Case.VISION_LANGUAGE).all() and (b[keys.DECISION][vl] == keys.BOR).all()
+    assert b[keys.ACTION_IS_PAD][vl].all() and not b[keys.ACTION_MASK][vl].any()
+    assert (b[keys.STATE][vl] == 0).all() and (b[keys.ACTION][vl] == 0).all()
+    assert (b[keys.SOURCE][vl] == 1).all()
+    # object rows of the smaller source are zero-padded to the largest K
+    assert (b[keys.OBJECTS][vl][:, 2] == 0).all()
+    assert b[keys.REASONING_MASK][vl].any(dim=1).all()
+    only_vl = TrainingSampler([vl_source], tok, SampleConfig(vl_ratio=1.0)).sample(8)
+    assert (only_vl[keys.EPISODE] == -1).all()
+    with pytest.raises(ValueError, match="no vision-language frames"):
+        TrainingSampler([robot_source], tok, SampleConfig(vl_ratio=0.5))
+
+
+def test_baseline_modes(tok, robot_source):
+    for mode in ("instruction", "next_step"):
+        cfg = SampleConfig(seed=0, supervision=SupervisionConfig(prefix_mode=mode))
+        b = TrainingSampler([robot_source], tok, cfg).sample(64)
+        assert (b[keys.DECISION] == keys.IGNORE).all() and b[keys.ACTION_MASK].all()
+        assert not b[keys.REASONING_MASK].any() and not b[keys.STATE_HISTORY_DROPPED].any()
+        texts = {tok.decode(b[keys.PREFIX_TOKENS][i].tolist()) for i in range(64)}
+        if mode == "instruction":
+            assert not any("Scene description" in t or "Now I need to" in t for t in texts)
+        else:
+            assert any("Now I need to:" in t for t in texts) and not any(
+                "Scene description" in t for t in texts
+            )
+
+
+def test_stats(tok, robot_source, vl_source):
+    s = TrainingSampler([robot_source, vl_source], tok, SampleConfig(vl_ratio=0.1))
+    st = s.stats()
+    allp = robot_source.proprio
+    np.testing.assert_allclose(st[keys.STATE]["mean"], allp.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(st[keys.STATE]["q99"], np.quantile(allp, 0.99, axis=0), rtol=1e-6)
+    np.testing.assert_allclose(st[keys.ACTION]["std"], robot_source.action.std(0), rtol=1e-5)
+    back = stats_from_json(stats_to_json(st))
+    for k in st:
+        for name in st[k]:
+            np.testing.assert_array_equal(back[k][name], st[k][name])
+    assert set(compute_stats(np.zeros((3, 2)))) == {"mean", "std", "min", "max", "q01", "q99"}
+
+
+def test_bad_sources():
+    with pytest.raises(ValueError, match="annotation has"):
+        FrameSource.from_episodes("x", [_episode(10, 0)], [long_horizon_annotation(0, 60)])
+    with pytest.raises(ValueError, match="needs proprio and action"):
+        FrameSource.from_episodes("x", [_episode(60, 0, robot=False)], [long_horizon_annotation(0, 60)])
+    with pytest.raises(ValueError, match="state_offsets"):
+        SampleConfig(state_offsets=(1, 5, 0))
+
+
+def test_subset(robot_source):
+    sub = robot_source.subset([2, 0], name="part")
+    assert [a.episode for a in sub.annotations] == [2, 0] and len(sub) == 90
+    np.testing.assert_array_equal(sub.action[:30, 0], 2000 + np.arange(30))
+    assert sub.bounds.tolist() == [[0, 30], [30, 90]]
