@@ -1,0 +1,301 @@
+"""Hotpot (paper Sec. 4.1-4.3, appendix "Long-horizon Tasks").
+
+Four plates (beef, green bok choy, enoki mushrooms, cabbage) in random order on the left of the
+table and a pot with a strainer on the right. "Dip the beef and the <vegetable>": put each into the
+strainer, wait for them to cook, lift the strainer. Ingredients in the strainer sit under the broth,
+hidden from the base camera, so progress has to be remembered.
+
+Switches:
+
+* ``misalign_prob``: chance per episode that the first strainer grasp is misaligned (the strainer
+  drifts in the broth as the gripper comes down); the gripper closes on nothing, a ``failure``
+  event fires, and the task expects a retract, reposition, regrasp;
+* ``interaction``: the instruction is "Dip the beef for me."; while the beef cooks the human asks
+  "Could you also dip another vegetable for me?", answers which one after the robot asks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from onetwovla.data.reasoning import ReasoningContent
+from onetwovla.envs.base import ObjectSpec, SceneObject, TabletopEnv
+from onetwovla.envs.catalogue import by_name
+from onetwovla.envs.human import Answerer, SimulatedHuman, Trigger
+from onetwovla.envs.language import join_and, join_names, table_area
+
+INGREDIENTS = ("beef", "bok_choy", "enoki", "cabbage")
+NAMES = {"beef": "beef", "bok_choy": "green bok choy", "enoki": "enoki mushrooms", "cabbage": "cabbage"}
+VEGETABLES = ("bok_choy", "enoki", "cabbage")
+PLATE_SLOTS = ((0.02, 0.29), (0.02, 0.14), (0.17, 0.29), (0.17, 0.14))  # (x, y): bottom/top x left/right
+PLATE_TOP = 0.012
+POT_TOP = 0.12
+SOUP = 0.081
+STRAINER_Z = 0.045
+STRAINER_LIFT = 0.12
+HANDLE = (-0.13, 0.0, 0.08)  # grasp point on the strainer handle, strainer frame
+COOK_STEPS = 16
+REQUEST = "Could you also dip another vegetable for me?"
+RETRY = "Retract, reposition to align with the strainer, and try grasping again."
+MISALIGNED = "But I fail to grasp the hotpot strainer due to misalignment."
+
+
+def _ring(radius, z, half_h, n, rgba, thickness=0.004) -> list[str]:
+    out = []
+    half_len = np.pi * radius / n * 1.05
+    for i in range(n):
+        a = 2 * np.pi * i / n
+        out.append(
+            f'<geom type="box" size="{thickness} {half_len:.4f} {half_h}" pos="{radius * np.cos(a):.4f} '
+            f'{radius * np.sin(a):.4f} {z}" euler="0 0 {a:.4f}" rgba="{rgba}"/>'
+        )
+    return out
+
+
+class HotpotEnv(TabletopEnv):
+    """Dip the beef and a vegetable into the hotpot strainer, wait, lift the strainer."""
+
+    task_id = "Hotpot"
+    default_max_steps = 400
+
+    def __init__(
+        self, misalign_prob: float = 0.0, interaction: bool = False, vegetable: str | None = None, **kwargs
+    ):
+        if vegetable is not None and vegetable not in VEGETABLES:
+            raise ValueError(f"Hotpot: vegetable {vegetable!r} not in {VEGETABLES}")
+        if not 0.0 <= misalign_prob <= 1.0:
+            raise ValueError(f"Hotpot: misalign_prob must lie in [0, 1], got {misalign_prob}")
+        self.misalign_prob = float(misalign_prob)
+        self.interaction = bool(interaction)
+        self.fixed_vegetable = vegetable
+        super().__init__(**kwargs)
+
+    # ------------------------------------------------------------------ scene
+    def object_specs(self) -> list[ObjectSpec]:
+        specs = []
+        for key in INGREDIENTS:
+            e = by_name(NAMES[key])
+            if key == "bok_choy":
+                r = e.size[1]
+                g = (
+                    f'<geom type="capsule" size="{r} {e.size[0] - r}" euler="0 1.5708 0" '
+                    f'rgba="{e.rgb[0]} {e.rgb[1]} {e.rgb[2]} 1"/>',
+                )
+                specs.append(ObjectSpec(key, e.name, geoms=g, grasp_width=2 * r))
+            else:
+                specs.append(ObjectSpec(key, e.name))
+        for key in INGREDIENTS:
+            specs.append(ObjectSpec(f"plate_{key}", "plate", graspable=False))
+        pot = [
+            '<geom type="cylinder" size="0.11 0.04" pos="0 0 -0.02" rgba="0.25 0.25 0.28 1"/>',
+            f'<geom type="cylinder" size="0.102 0.002" pos="0 0 {SOUP - 0.06}" rgba="0.55 0.3 0.15 1"/>',
+            *_ring(0.106, 0.04, 0.02, 14, "0.25 0.25 0.28 1", 0.005),
+        ]
+        specs.append(
+            ObjectSpec(
+                "pot",
+                "pot",
+                geoms=tuple(pot),
+                graspable=False,
+                vis_points=((0.0, 0.0, SOUP - 0.06), (0.1, 0.0, 0.05), (-0.1, 0.0, 0.05)),
+            )
+        )
+        hx, _, hz = HANDLE
+        strainer = [
+            '<geom type="cylinder" size="0.06 0.003" rgba="0.78 0.78 0.82 1"/>',
+            *_ring(0.06, 0.008, 0.008, 10, "0.78 0.78 0.82 1", 0.002),
+            f'<geom type="capsule" size="0.007" fromto="-0.055 0 0.02 {hx - 0.012} 0 {hz}" '
+            'rgba="0.7 0.7 0.75 1"/>',
+        ]
+        specs.append(
+            ObjectSpec(
+                "strainer",
+                "hotpot strainer",
+                geoms=tuple(strainer),
+                grasp_offset=HANDLE,
+                grasp_width=0.016,
+                vis_points=(HANDLE, (-0.1, 0.0, 0.06), (0.0, 0.0, 0.0)),
+            )
+        )
+        return specs
+
+    # ------------------------------------------------------------------ episode
+    def reset_task(self, rng, options) -> None:
+        order = rng.permutation(4)
+        self.plate_slot = {}
+        for key, slot in zip(INGREDIENTS, order):
+            x, y = PLATE_SLOTS[slot]
+            p = np.array([x, y]) + rng.uniform(-0.015, 0.015, 2)
+            self.plate_slot[key] = int(slot)
+            self.place(f"plate_{key}", (p[0], p[1], 0.006))
+            h = self.objects[key].half[2]
+            self.place(
+                key,
+                (p[0] + rng.uniform(-0.01, 0.01), p[1] + rng.uniform(-0.01, 0.01), PLATE_TOP + h),
+                yaw=rng.uniform(-0.3, 0.3),
+                support=f"plate_{key}",
+            )
+        c = np.array([0.12, -0.17]) + rng.uniform(-0.03, 0.03, 2)
+        self.place("pot", (c[0], c[1], 0.06))
+        self.place("strainer", (c[0], c[1], STRAINER_Z), support="pot")
+        veg = self.fixed_vegetable or VEGETABLES[int(rng.integers(3))]
+        self.vegetable = veg
+        self.in_strainer: dict[str, int] = {}  # ingredient -> frame it went in
+        self.misalign_pending = bool(rng.random() < self.misalign_prob)
+        self.failure_active = False
+        self.failures = 0
+        self.lifted = False
+        self.human = None
+        if self.interaction:
+            self.required = ["beef"]
+            self.instruction = "Dip the beef for me."
+            self.human = SimulatedHuman(
+                triggers=[Trigger(REQUEST, "request", lambda env: env._request_due())],
+                answerers=[(Answerer(f"I want some {NAMES[veg]}.", ("vegetable", *NAMES.values())), 0)],
+            )
+            self.asked = False
+        else:
+            self.required = ["beef", veg]
+            self.instruction = f"Dip the beef and the {NAMES[veg]}."
+        self.plan = self._plan()
+        self.mark_reasoning("start", self.reasoning())
+
+    def _plan(self) -> list[str]:
+        steps = [f"Put the {NAMES[k]} into the hotpot strainer." for k in self.required]
+        return [*steps, "Wait for the ingredients to cook and then pick up the hotpot strainer."]
+
+    def _request_due(self) -> bool:
+        f = self.in_strainer.get("beef")
+        return f is not None and self.frame - f >= 6 and not self.lifted
+
+    # ------------------------------------------------------------------ dynamics of the task
+    def support_at(self, obj: SceneObject, xy) -> tuple[float, str]:
+        s = self.objects["strainer"]
+        if obj.key != "strainer" and np.hypot(*(xy - s.pos[:2])) < 0.075:
+            return s.pos[2] + 0.003, "strainer"
+        p = self.objects["pot"]
+        if obj.key == "strainer" and np.hypot(*(xy - p.pos[:2])) < 0.1:
+            return STRAINER_Z, "pot"
+        for key in INGREDIENTS:
+            pl = self.objects[f"plate_{key}"]
+            if np.hypot(*(xy - pl.pos[:2])) < 0.055:
+                return PLATE_TOP, pl.key
+        return 0.0, "table"
+
+    def on_released(self, obj: SceneObject) -> None:
+        if obj.key in INGREDIENTS and obj.support == "strainer":
+            s = self.objects["strainer"]
+            off = obj.pos[:2] - s.pos[:2]
+            n = np.linalg.norm(off)
+            if n > 0.03:  # settle inside the basket
+                obj.pos[:2] = s.pos[:2] + off / n * 0.03
+            self.put_in(obj.key, "strainer")
+            self.in_strainer[obj.key] = self.frame
+            step = f"Put the {NAMES[obj.key]} into the hotpot strainer."
+            if step in self.plan and step not in self.done_steps:
+                self.complete_step(step)
+                self.mark_reasoning("subtask", self.reasoning())
+
+    def on_grasped(self, obj: SceneObject) -> None:
+        if obj.key in self.in_strainer:  # taken back out of the strainer
+            del self.in_strainer[obj.key]
+        if obj.key == "strainer":
+            self.failure_active = False
+
+    def on_human(self, text: str, kind: str) -> None:
+        if kind == "request":
+            self.mark_reasoning("question", self.reasoning(interjection=text), utterance=text)
+        elif kind == "answer":
+            self.required.append(self.vegetable)
+            self.plan = self._plan()
+            self.mark_reasoning("answer", self.reasoning(answer=text), utterance=text)
+
+    def update_task(self) -> None:
+        s = self.objects["strainer"]
+        handle = s.grasp_point()
+        # injected failure: the strainer drifts as the gripper comes down on its handle
+        if self.misalign_pending and self.held is None and np.linalg.norm(self.ee_pos - handle) < 0.05:
+            self.misalign_pending = False
+            shift = np.array([0.0, 0.035 * (1 if self.np_random.random() < 0.5 else -1), 0.0])
+            s.pos = s.pos + shift
+            self.emit("strainer_drifted", shift=shift.round(4).tolist())
+        for ev in self.events:
+            if ev["type"] == "closed_empty" and self.held is None and not self.failure_active:
+                if np.hypot(*(self.ee_pos[:2] - handle[:2])) < 0.08 and self.ee_pos[2] < POT_TOP + 0.05:
+                    self.failure_active = True
+                    self.failures += 1
+                    self.emit("failure", what="strainer_grasp_missed")
+                    self.mark_reasoning("failure", self.reasoning(failure=True))
+        if self.held is s and s.pos[2] > STRAINER_Z + STRAINER_LIFT:
+            self.lifted = True
+            cooked = all(
+                k in self.in_strainer and self.frame - self.in_strainer[k] >= COOK_STEPS
+                for k in self.required
+            )
+            exact = set(self.in_strainer) == set(self.required)
+            answered = not self.interaction or self.vegetable in self.required
+            if cooked and exact and answered and not self.success:
+                self.success = True
+                self.complete_step(self.plan[-1])
+                self.mark_reasoning("subtask", self.reasoning())
+
+    def task_info(self) -> dict:
+        return {
+            "in_strainer": sorted(self.in_strainer),
+            "required": list(self.required),
+            "failures": self.failures,
+        }
+
+    # ------------------------------------------------------------------ words
+    def plate_area(self, key: str) -> str:
+        x, y = self.objects[f"plate_{key}"].pos[:2]
+        xs = sorted(self.objects[f"plate_{k}"].pos[0] for k in INGREDIENTS)
+        ys = sorted(self.objects[f"plate_{k}"].pos[1] for k in INGREDIENTS)
+        tb = "top" if x > (xs[1] + xs[2]) / 2 else "bottom"
+        lr = "left" if y > (ys[1] + ys[2]) / 2 else "right"
+        return f"{tb}-{lr}"
+
+    def scene(self, failure: bool = False) -> str:
+        parts = []
+        inside = [NAMES[k] for k in INGREDIENTS if k in self.in_strainer]
+        if inside:
+            first = f"some of the {inside[0]}" if inside[0] == "beef" else f"the {inside[0]}"
+            names = [first, *[f"the {n}" for n in inside[1:]]]
+            verb = "is" if len(names) == 1 else "are"
+            parts.append(f"{join_and(names)[0].upper()}{join_and(names)[1:]} {verb} in the hotpot strainer.")
+        todo = [k for k in self.required if k not in self.in_strainer]
+        for i, k in enumerate(todo):
+            verb = "is located on" if i == 0 and not inside else "is on"
+            parts.append(f"The {NAMES[k]} {verb} the {self.plate_area(k)} plate.")
+        if not inside:
+            area = table_area(self.objects["pot"].pos)
+            area = "center" if area == "center" else f"{area}"
+            parts.append(f"The pot is in the {area} area of the table and contains a hotpot strainer.")
+        if failure:
+            parts.append(MISALIGNED)
+        return " ".join(parts)
+
+    def reasoning(
+        self, failure: bool = False, interjection: str | None = None, answer: str | None = None
+    ) -> ReasoningContent:
+        history = tuple(self.done_steps)
+        todo = [p for p in self.plan if p not in self.done_steps]
+        if failure:
+            nxt = RETRY
+        elif interjection is not None:
+            nxt = "Ask which vegetable the human would like."
+        else:
+            nxt = todo[0] if todo else "The task is complete."
+        return ReasoningContent(
+            scene=self.scene(failure=failure),
+            plan=tuple(self.plan),
+            history=history,
+            next_step=nxt,
+            human_interjection=interjection,
+            human_answer=answer,
+        )
+
+    def question_text(self) -> str:
+        """What the robot asks after the human's request."""
+        names = [NAMES[k] for k in VEGETABLES]
+        return f"Sure! Would you like {join_names(names)}?"

@@ -1,0 +1,73 @@
+"""onetwovla-collect: same seed -> same dataset, resumable, annotations inside."""
+
+import json
+
+import numpy as np
+import pytest
+
+from onetwovla.cli.collect import CollectConfig, collect, episode_variant
+from onetwovla.data.storage import DemoDataset
+
+
+def _cfg(root, episodes, **kw):
+    return CollectConfig(
+        task="GroundingSingle", episodes=episodes, root=str(root), seed=11, commit_every=1, **kw
+    )
+
+
+def _read(root):
+    ds = DemoDataset(root, cache=False)
+    out = []
+    for i in range(ds.num_episodes):
+        e = ds.episode(i)
+        out.append((e.images, e.proprio, e.action, e.objects, e.annotation.to_json()))
+    return out
+
+
+def _same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        for k in x[0]:
+            np.testing.assert_array_equal(x[0][k], y[0][k])
+        for i in (1, 2, 3):
+            np.testing.assert_array_equal(x[i], y[i])
+        assert x[4] == y[4]
+
+
+def test_same_seed_same_dataset_and_resume(tmp_path):
+    full = collect(_cfg(tmp_path / "a", 3))
+    assert full["episodes"] == 3 and full["skipped"] == 0
+    collect(_cfg(tmp_path / "b", 1))
+    resumed = collect(_cfg(tmp_path / "b", 3))  # continues after the committed episode
+    assert resumed["new_episodes"] == 2
+    a, b = _read(tmp_path / "a"), _read(tmp_path / "b")
+    _same(a, b)
+    assert a[0][0]["base"].shape[1:] == (64, 64, 3) and a[0][3].shape[1:] == (12, 20)
+    anns = [json.loads(x[4]) for x in a]
+    assert [x["episode"] for x in anns] == [0, 1, 2]
+    assert all(x["intervals"][0]["kind"] == "reasoning" for x in anns)
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    collect(_cfg(tmp_path / "c", 1))
+    with pytest.raises(ValueError, match="other settings"):
+        collect(CollectConfig(task="GroundingSingle", episodes=2, root=str(tmp_path / "c"), seed=12))
+
+
+def test_variants_are_drawn_per_episode_from_the_seed():
+    a = [episode_variant("Hotpot", 0, i, 0.5, 0.5) for i in range(20)]
+    b = [episode_variant("Hotpot", 0, i, 0.5, 0.5) for i in range(20)]
+    assert a == b
+    assert any(kw["misalign_prob"] == 1.0 for kw, _ in a) and any(kw.get("interaction") for kw, _ in a)
+    kinds = {
+        next(iter(k for k in kw), None)
+        for kw, _ in (episode_variant("Cocktail", 0, i, 0, 1) for i in range(20))
+    }
+    assert kinds == {"ask", "interruption"}
+    with pytest.raises(ValueError, match="failures"):
+        collect(CollectConfig(task="Hotpot", failures=2.0, root="unused"))
+
+
+def test_unknown_task_is_refused():
+    with pytest.raises(ValueError, match="not one of"):
+        collect(CollectConfig(task="Juggling", root="unused"))

@@ -1,0 +1,145 @@
+"""Env contract: both checkers, spaces, errors, blow-up truncation, visibility masking."""
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import onetwovla.envs
+from onetwovla.data import keys
+from onetwovla.envs.base import OBJECT_COLUMNS, OBJECT_DIM
+
+TASKS = sorted(onetwovla.envs.TASKS)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_gymnasium_check_env(task):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(onetwovla.envs.env_id(task))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's warnings count as failures
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_torchrl_check_env_specs(task):
+    from torchrl.envs import GymEnv
+    from torchrl.envs.utils import check_env_specs
+
+    env = GymEnv(onetwovla.envs.env_id(task))
+    check_env_specs(env)
+    td = env.rollout(3)
+    assert td["base_image"].shape == (3, 64, 64, 3) and td["base_image"].dtype == torch.uint8
+    assert td["objects"].shape == (3, 12, OBJECT_DIM)
+    assert td["proprio"].shape == (3, 7)
+    assert isinstance(td[0]["instruction"], str) and td[0]["instruction"]
+
+
+def test_observation_layout_and_text():
+    env = gym.make("onetwovla/Hotpot-v0", image_size=32)
+    obs, info = env.reset(seed=3)
+    assert obs["base_image"].shape == (32, 32, 3) and obs["wrist_image"].shape == (32, 32, 3)
+    assert OBJECT_COLUMNS[keys.OBJ_CATEGORY] == "category" and OBJECT_COLUMNS[keys.OBJ_VISIBLE] == "visible"
+    rows = obs["objects"]
+    visible = rows[:, keys.OBJ_VISIBLE] == 1.0
+    assert visible.sum() >= 8  # plates, food, pot and strainer are on the table
+    assert np.all(rows[~visible] == 0.0)
+    assert np.all(rows[visible, keys.OBJ_CATEGORY] >= 1)
+    assert obs["instruction"].startswith("Dip the beef and the ")
+    assert obs["human_utterance"] == "" and int(obs["utterance_count"]) == 0
+    space = env.observation_space["instruction"]
+    assert space.contains("Sure! Would you like green bok choy, enoki mushrooms, or cabbage? 1, 2.")
+    assert info["success"] is False and [e["type"] for e in info["events"]] == ["episode_start"]
+
+
+def test_hidden_food_rows_are_zero():
+    """What is in the strainer under the broth cannot be seen: its row is all zero."""
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False).unwrapped
+    env.reset(seed=0)
+    s = env.objects["strainer"]
+    beef = env.objects["beef"]
+    beef.pos = s.pos + np.array([0.0, 0.0, 0.003 + beef.half[2]])
+    env.put_in("beef", "strainer")
+    env._sync()
+    row = env.object_rows()[env.row_keys.index("beef")]
+    assert np.all(row == 0.0)
+    s.pos = s.pos + np.array([0.0, 0.0, 0.2])  # lifted out of the pot: visible again
+    env._follow()
+    env._sync()
+    row = env.object_rows()[env.row_keys.index("beef")]
+    assert row[keys.OBJ_VISIBLE] == 1.0 and row[keys.OBJ_CATEGORY] > 0
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (np.full(7, np.nan, np.float32), "non-finite"),
+        (np.array([0, 0, 0, 0, 0, 0, np.inf], np.float32), "non-finite"),
+        (np.zeros(6, np.float32), r"shape \(6,\)"),
+        (np.zeros((1, 7), np.float32), r"shape \(1, 7\)"),
+        ("open", "numeric"),
+    ],
+)
+def test_bad_actions_raise_clear_errors(action, match):
+    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+@pytest.mark.parametrize("field, value", [("qvel", 1e12), ("qpos", np.nan)])
+def test_physics_blow_up_truncates_instead_of_crashing(tmp_path, monkeypatch, field, value):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
+    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
+    env.reset(seed=0)
+    getattr(env.unwrapped.data, field)[:] = value  # NaN or beyond MuJoCo's bad-value threshold
+    obs, reward, terminated, truncated, info = env.step(np.zeros(7, np.float32))
+    assert truncated and not terminated
+    assert "physics_unstable" in info["truncation_reason"]
+    assert np.all(np.isfinite(obs["proprio"]))
+    assert any(e["type"] == "physics_unstable" for e in info["events"])
+    env.reset(seed=1)  # still usable
+    _, _, _, truncated, _ = env.step(np.zeros(7, np.float32))
+    assert not truncated
+
+
+def test_env_pickles_without_its_renderer():
+    env = gym.make("onetwovla/GroundingSingle-v0").unwrapped
+    env.reset(seed=0)
+    env.step(np.zeros(7, np.float32))  # creates the renderer
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone._renderer is None
+    obs, _ = clone.reset(seed=0)
+    ref, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs["base_image"], ref["base_image"])
+    np.testing.assert_array_equal(obs["objects"], ref["objects"])
+
+
+def test_reset_is_deterministic_and_layouts_vary():
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False)
+    a, _ = env.reset(seed=5)
+    b, _ = env.reset(seed=5)
+    c, _ = env.reset(seed=6)
+    np.testing.assert_array_equal(a["objects"], b["objects"])
+    assert not np.array_equal(a["objects"], c["objects"])
+
+
+def test_bad_constructor_arguments():
+    with pytest.raises(ValueError, match="misalign_prob"):
+        gym.make("onetwovla/Hotpot-v0", misalign_prob=2.0)
+    with pytest.raises(ValueError, match="recipe"):
+        gym.make("onetwovla/Cocktail-v0", recipe="Martini")
+    with pytest.raises(ValueError, match="num_objects"):
+        gym.make("onetwovla/Cocktail-v0", num_objects=4)
+    with pytest.raises(ValueError, match="unknown split"):
+        gym.make("onetwovla/GroundingOpenWorld-v0", splits=("nowhere",))

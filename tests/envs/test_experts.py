@@ -1,0 +1,117 @@
+"""Scripted experts: >= 95% success over fixed seeds, recovery where failures are injected."""
+
+import math
+
+import gymnasium as gym
+import pytest
+
+import onetwovla.envs  # noqa: F401
+from onetwovla.envs.rollout import run_expert
+
+SEEDS = {"Hotpot": 20, "Cocktail": 8, "TomatoEgg": 8, "GroundingSingle": 20, "GroundingOpenWorld": 20}
+
+
+def _types(demo):
+    return [e["type"] for e in demo.events]
+
+
+@pytest.mark.parametrize("task", sorted(SEEDS))
+def test_expert_success_without_injected_failures(task):
+    env = gym.make(f"onetwovla/{task}-v0", render_cameras=False)
+    n = SEEDS[task]
+    demos = [run_expert(env, seed=1000 + s) for s in range(n)]
+    ok = sum(d.success for d in demos)
+    assert ok >= math.ceil(0.95 * n), f"{task}: {ok}/{n}"
+    assert all("failure" not in _types(d) for d in demos)
+
+
+def test_hotpot_misaligned_strainer_is_recovered():
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, misalign_prob=1.0)
+    for s in range(4):
+        d = run_expert(env, seed=s)
+        types = _types(d)
+        assert d.success, s
+        assert types.count("failure") == 1 and "strainer_drifted" in types
+        grasps = [e for e in d.events if e["type"] == "grasped" and e["object"] == "strainer"]
+        fail = next(e for e in d.events if e["type"] == "failure")
+        assert len(grasps) == 1 and grasps[0]["frame"] > fail["frame"]  # regrasped after the miss
+
+
+def test_tomato_egg_slip_is_recovered_with_a_firm_grasp():
+    env = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False, slip_prob=1.0)
+    for s in range(3):
+        d = run_expert(env, seed=s)
+        assert d.success, s
+        oil = [e for e in d.events if e["type"] == "grasped" and e["object"] == "oil"]
+        assert [g["firm"] for g in oil] == [False, True]
+        assert any(e["type"] == "failure" and e["what"] == "oil_slipped" for e in d.events)
+
+
+def test_hotpot_interaction_the_human_names_the_vegetable_after_the_question():
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, interaction=True)
+    d = run_expert(env, seed=2)
+    assert d.success and d.instruction == "Dip the beef for me."
+    said = [e for e in d.events if e["type"] == "human_said"]
+    asked = [e for e in d.events if e["type"] == "robot_said"]
+    assert [e["kind"] for e in said] == ["request", "answer"]
+    assert said[0]["text"] == "Could you also dip another vegetable for me?"
+    assert said[0]["frame"] < asked[0]["frame"] < said[1]["frame"]
+    assert said[1]["text"].startswith("I want some ")
+
+
+@pytest.mark.parametrize("kw", [{"ask": True}, {"interruption": True}])
+def test_cocktail_interaction_variants(kw):
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False, **kw)
+    d = run_expert(env, seed=4)
+    assert d.success
+    u = env.unwrapped
+    if "ask" in kw:
+        assert d.instruction == "Make me a cocktail."
+        assert [e["kind"] for e in d.events if e["type"] == "human_said"] == ["answer"]
+    else:
+        assert "lemon-flavored vodka" in u.poured and "orange-flavored vodka" not in u.poured
+
+
+def test_simulated_human_waits_for_a_question():
+    """Without the robot asking, the answer never comes; a statement is not a question."""
+    import numpy as np
+
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False, ask=True)
+    obs, _ = env.reset(seed=0)
+    env.unwrapped.say("I will start now.")
+    for _ in range(10):
+        obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, 0.08], np.float32))
+    assert obs["human_utterance"] == "" and int(obs["utterance_count"]) == 0
+    env.unwrapped.say("Which cocktail would you like?")
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, 0.08], np.float32))
+    assert int(obs["utterance_count"]) == 1
+    assert obs["human_utterance"] in (
+        "I'd like a Mojito.",
+        "Mountain Fuji, please.",
+        "A Vodka Sunrise, please.",
+    )
+
+
+def test_grounding_wrong_object_ends_the_episode_unsuccessfully():
+    import numpy as np
+
+    from onetwovla.envs.tasks.grounding import key_of
+
+    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    wrong = next(n for n in u.scene_names if n != u.target)
+    o = u.objects[key_of(wrong)]
+    u.ee_pos = o.grasp_point().copy()
+    u.ee_rot = o.rot.copy()
+    u._sync()
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(np.zeros(7, np.float32))
+    assert u.held is o
+    for _ in range(6):
+        _, _, terminated, _, info = env.step(np.array([0, 0, 0.03, 0, 0, 0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and not info["success"]
+    assert any(e["type"] == "failure" and e["what"] == "wrong_object" for e in u.event_log)
