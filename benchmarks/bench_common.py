@@ -1,0 +1,150 @@
+"""Shared utilities of the comparison and scaling benchmarks: machine/version header, spread
+statistics, paired ratios and a small report writer (markdown + PNG under ``benchmarks/results/``).
+
+Timings of compared variants are always taken round-robin in one process (``time_rounds``), so
+that load from other processes on shared CPUs falls on every variant alike; ratios are computed
+per round (paired) and summarised by their median and inter-quartile range.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import resource
+import shlex
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from importlib import metadata
+from pathlib import Path
+
+import torch
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+# ---------------------------------------------------------------------------------------- header
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def package_version(name: str) -> str:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def command_line() -> str:
+    exe = os.path.relpath(sys.executable) if sys.executable.startswith(os.getcwd()) else sys.executable
+    return " ".join([exe, *map(shlex.quote, sys.argv)])
+
+
+def header_lines(title: str, extra_packages: Sequence[str] = ()) -> list[str]:
+    """Title, date, exact command, machine (CPU, cores, load, torch threads) and versions."""
+    pkgs = ["onetwovla", "torch", *extra_packages]
+    versions = ", ".join(f"{p} {package_version(p)}" for p in pkgs)
+    return [
+        f"# {title}",
+        "",
+        f"- date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- command: `{command_line()}`",
+        f"- machine: {cpu_name()}, {os.cpu_count()} logical CPUs, load average {os.getloadavg()[0]:.2f} "
+        f"(1 min) at start, torch intra-op threads {torch.get_num_threads()}",
+        f"- versions: python {platform.python_version()}, {versions}",
+    ]
+
+
+# ---------------------------------------------------------------------------------------- timing
+def time_rounds(
+    fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1
+) -> dict[str, list[float]]:
+    """Seconds per call of every function, ``repeats`` rounds of one call each, round-robin.
+
+    Entry ``i`` of every list comes from round ``i``, so ``a[i] / b[i]`` is a paired ratio.
+    """
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    for r in range(repeats):
+        order = list(fns) if r % 2 == 0 else list(reversed(fns))  # no variant always runs first
+        for k in order:
+            t0 = time.perf_counter()
+            fns[k]()
+            out[k].append(time.perf_counter() - t0)
+    return out
+
+
+def quartiles(values: Sequence[float]) -> tuple[float, float, float]:
+    """(q25, median, q75); for fewer than 4 values the min and max stand in for the quartiles."""
+    v = sorted(values)
+    if len(v) < 4:
+        return v[0], statistics.median(v), v[-1]
+    q = statistics.quantiles(v, n=4, method="inclusive")
+    return q[0], q[1], q[2]
+
+
+def fmt_ms(values: Sequence[float]) -> str:
+    """``median (q25-q75)`` in milliseconds."""
+    lo, med, hi = quartiles(values)
+    return f"{med * 1e3:.1f} ({lo * 1e3:.1f}-{hi * 1e3:.1f})"
+
+
+def paired_ratio(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    """Quartiles of the per-round ratios ``a[i] / b[i]``."""
+    return quartiles([x / y for x, y in zip(a, b, strict=True)])
+
+
+def fmt_ratio(a: Sequence[float], b: Sequence[float]) -> str:
+    lo, med, hi = paired_ratio(a, b)
+    return f"{med:.2f}x (IQR {lo:.2f}-{hi:.2f})"
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far (MiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# ---------------------------------------------------------------------------------------- report
+def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> list[str]:
+    out = ["| " + " | ".join(map(str, headers)) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    out += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+    return out
+
+
+class Report:
+    """Lines printed as they come and written to ``benchmarks/results/<name>.md`` at the end."""
+
+    def __init__(self, name: str, out_dir: Path | None = None) -> None:
+        self.name = name
+        self.out_dir = Path(out_dir) if out_dir is not None else RESULTS_DIR
+        self.lines: list[str] = []
+
+    def add(self, *lines: str) -> None:
+        for line in lines:
+            print(line, flush=True)
+            self.lines.append(line)
+
+    def table(self, headers: Sequence[str], rows: Sequence[Sequence[object]]) -> None:
+        self.add("", *md_table(headers, rows), "")
+
+    def figure_path(self, stem: str) -> Path:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        return self.out_dir / f"{self.name}_{stem}.png"
+
+    def write(self) -> Path:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / f"{self.name}.md"
+        path.write_text("\n".join(self.lines) + "\n")
+        print(f"\nwrote {path}", flush=True)
+        return path

@@ -1,0 +1,100 @@
+"""Benchmark utilities: spread statistics, the LeRobot pi0 matched build, text trimming, and (with
+``ONETWOVLA_BENCH_SMOKE=1``) every benchmark script's ``--tiny`` mode end to end."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+sys.path.insert(0, str(BENCH))
+
+from bench_common import paired_ratio, quartiles, time_rounds  # noqa: E402
+
+
+def test_quartiles_and_paired_ratio():
+    assert quartiles([1.0, 2.0, 3.0, 4.0, 5.0]) == (2.0, 3.0, 4.0)
+    assert quartiles([3.0, 1.0]) == (1.0, 2.0, 3.0)  # fewer than 4 values: min / median / max
+    lo, med, hi = paired_ratio([1.0, 2.0, 3.0, 8.0], [2.0, 2.0, 2.0, 2.0])
+    assert med == pytest.approx(1.25) and lo <= med <= hi
+    with pytest.raises(ValueError):
+        paired_ratio([1.0], [1.0, 2.0])
+
+
+def test_time_rounds_pairs_rounds():
+    calls: list[str] = []
+    out = time_rounds({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, repeats=3, warmup=1)
+    assert [len(v) for v in out.values()] == [3, 3]
+    assert calls == ["a", "b", "a", "b", "b", "a", "a", "b"]  # warm-up, then alternating order
+
+
+@pytest.fixture(scope="module")
+def matched():
+    pytest.importorskip("lerobot")
+    from vs_lerobot_pi0 import build_lerobot_pi0, build_tokenizer, matched_config
+
+    torch.manual_seed(0)
+    tok = build_tokenizer()
+    cfg = matched_config(tok, vision_depth=1, horizon=8, steps=2)
+    return tok, cfg, build_lerobot_pi0(cfg)
+
+
+def test_lerobot_matched_build_has_our_shapes(matched):
+    from vs_lerobot_pi0 import check_lerobot_consistency, make_inputs
+
+    tok, cfg, policy = matched
+    pw = policy.model.paligemma_with_expert
+    lm = pw.paligemma.model.language_model
+    assert lm.config.hidden_size == cfg.backbone.width and lm.config.num_hidden_layers == cfg.backbone.depth
+    assert lm.config.num_attention_heads == cfg.backbone.num_heads == 4  # not LeRobot's hardcoded 8
+    assert pw.gemma_expert.model.config.hidden_size == cfg.expert.width
+    assert lm.embed_tokens.num_embeddings == cfg.vocab_size
+    _, batch = make_inputs(cfg, tok, 2, 48, mixed=False, seed=0)
+    assert check_lerobot_consistency(policy, batch) < 1e-5
+    assert tuple(policy.predict_action_chunk(batch).shape) == (2, cfg.action_horizon, cfg.action_dim)
+    policy.train()
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    assert torch.isfinite(loss)
+
+
+def test_trim_text_keeps_real_tokens(matched):
+    from vs_lerobot_pi0 import make_inputs, trim_text
+
+    from onetwovla.data import keys
+
+    tok, cfg, _ = matched
+    td, _ = make_inputs(cfg, tok, 4, 48, mixed=True, seed=0)
+    t = trim_text(td)
+    for tok_key, mask_key in ((keys.PREFIX_TOKENS, keys.PREFIX_MASK), (keys.SUFFIX_TOKENS, keys.SUFFIX_MASK)):
+        width = int(td[mask_key].sum(1).max())
+        assert t[tok_key].shape[1] == width < td[tok_key].shape[1]
+        assert torch.equal(t[tok_key], td[tok_key][:, :width])
+    assert t[keys.REASONING_MASK].shape == t[keys.SUFFIX_MASK].shape
+
+
+SCRIPTS = [
+    "vs_lerobot_pi0",
+    "latency_table",
+    "scaling",
+    "episode_level",
+    "pipeline_throughput",
+    "last_layer_pruning",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("ONETWOVLA_BENCH_SMOKE"), reason="set ONETWOVLA_BENCH_SMOKE=1")
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_script_tiny_mode_runs(script, tmp_path):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    cmd = [sys.executable, str(BENCH / f"{script}.py"), "--tiny", "--out-dir", str(tmp_path)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    md = tmp_path / f"{script}.md"
+    assert md.is_file() and "machine:" in md.read_text() and "command:" in md.read_text()
