@@ -116,6 +116,7 @@ def mixture_forward(
     positions: Sequence[Tensor | None],
     mask: Tensor,
     kv: KVStore | None = None,
+    last_rows: Sequence[Tensor | None] | None = None,
 ) -> list[Tensor | None]:
     """Run all layers of several experts attending jointly (pi0's mixture of transformers).
 
@@ -126,9 +127,14 @@ def mixture_forward(
         mask: (B, L_q, L_k) bool, ``L_q = sum L_e`` in expert order and ``L_k = L_past + L_q``: keys
             are the ``kv`` store's past keys (if any) followed by this call's tokens.
         kv: a key/value store: it supplies past keys per layer and may record this call's keys.
+        last_rows: per expert ``None`` or (B, K_e) indices of the only rows whose output is read.
+            The last layer still computes keys and values of every token (others attend to them)
+            but queries, output projection and MLP only for those rows: a training forward reads
+            the backbone at [EOP] and the suffix only, so this skips dead work on the prefix.
 
     Returns:
-        Per expert its final-normed output (B, L_e, W_e), ``None`` where its input was ``None``.
+        Per expert its final-normed output (B, L_e, W_e) (or (B, K_e, W_e) for the rows kept by
+        ``last_rows``), ``None`` where its input was ``None``.
     """
     active = [i for i, h in enumerate(hiddens) if h is not None]
     if not active:
@@ -139,19 +145,37 @@ def mixture_forward(
     B, H, KV, hd = hs[active[0]].shape[0], ref.num_heads, ref.num_kv_heads, ref.head_dim
     tables = {i: rope_cos_sin(positions[i], hd) for i in active}
     attn_mask = mask[:, None]  # (B, 1, L_q, L_k)
+    keep = {i: last_rows[i] for i in active if last_rows is not None and last_rows[i] is not None}
     for layer_idx in range(ref.depth):
+        final = bool(keep) and layer_idx == ref.depth - 1
         qs, ks, vs = [], [], []
         for i in active:
             layer = experts[i].layers[layer_idx]
             x = layer.input_layernorm(hs[i])
             L = x.shape[1]
-            q = layer.self_attn.q_proj(x).view(B, L, H, hd).transpose(1, 2)  # (B, H, L, hd)
+            cos, sin = tables[i]
             k = layer.self_attn.k_proj(x).view(B, L, KV, hd).transpose(1, 2)  # (B, KV, L, hd)
             v = layer.self_attn.v_proj(x).view(B, L, KV, hd).transpose(1, 2)
-            cos, sin = tables[i]
-            qs.append(apply_rope(q, cos, sin))
             ks.append(apply_rope(k, cos, sin))
             vs.append(v)
+            if final and i in keep:  # queries of the kept rows only
+                rows = keep[i]  # (B, K)
+                x = x.gather(1, rows[..., None].expand(-1, -1, x.shape[-1]))  # (B, K, W)
+                idx = rows[:, None, :, None].expand(-1, 1, -1, hd)
+                cos, sin = cos.gather(2, idx), sin.gather(2, idx)  # (B, 1, K, hd)
+                hs[i] = hs[i].gather(1, rows[..., None].expand(-1, -1, hs[i].shape[-1]))
+                L = x.shape[1]
+            q = layer.self_attn.q_proj(x).view(B, L, H, hd).transpose(1, 2)  # (B, H, L, hd)
+            qs.append(apply_rope(q, cos, sin))
+        if final:  # mask rows of the kept queries, in expert order
+            rows, start = [], 0
+            for i, L in zip(active, lengths):
+                r = keep[i] if i in keep else torch.arange(L, device=mask.device)[None].expand(B, -1)
+                rows.append(start + r)
+                start += L
+            rows_t = torch.cat(rows, dim=1)  # (B, L_q')
+            attn_mask = mask.gather(1, rows_t[..., None].expand(-1, -1, mask.shape[-1]))[:, None]
+            lengths = [hs[i].shape[1] for i in active]
         q = torch.cat(qs, dim=2) if len(qs) > 1 else qs[0]
         k = torch.cat(ks, dim=2) if len(ks) > 1 else ks[0]
         v = torch.cat(vs, dim=2) if len(vs) > 1 else vs[0]

@@ -279,8 +279,12 @@ class OneTwoVLA(nn.Module):
         suffix_tokens: Tensor | None = None,
         suffix_mask: Tensor | None = None,
         expert_embeds: Tensor | None = None,
+        prefix_rows: Tensor | None = None,
     ) -> tuple[Tensor, Tensor | None, Tensor | None]:
-        """One pass over prefix (+ suffix text) (+ state/action tokens) with the joint mask."""
+        """One pass over prefix (+ suffix text) (+ state/action tokens) with the joint mask.
+
+        With ``prefix_rows`` (B, K) the prefix output holds only those rows (B, K, W): the last
+        layer then skips the queries, output projection and MLP of every other prefix token."""
         B, Np = prefix_pad.shape
         dev = prefix_pad.device
         Ns = 0 if suffix_tokens is None else suffix_tokens.shape[1]
@@ -303,7 +307,14 @@ class OneTwoVLA(nn.Module):
             pos[0] = torch.cat([prefix_pos, n_real + torch.arange(Ns, device=dev)[None]], dim=1)
         hidden.append(expert_embeds)
         pos.append(n_real + torch.arange(Ne, device=dev)[None] if Ne else None)
-        out_b, out_e = mixture_forward([self.backbone, self.expert], hidden, pos, mask)
+        last_rows = None
+        if prefix_rows is not None:
+            kept = prefix_rows
+            if Ns:
+                kept = torch.cat([prefix_rows, Np + torch.arange(Ns, device=dev)[None].expand(B, -1)], 1)
+            last_rows = [kept, None]
+            Np = prefix_rows.shape[1]
+        out_b, out_e = mixture_forward([self.backbone, self.expert], hidden, pos, mask, last_rows=last_rows)
         return out_b[:, :Np], (out_b[:, Np:] if Ns else None), out_e
 
     # ------------------------------------------------------------------ inference API
@@ -475,8 +486,11 @@ class OneTwoVLA(nn.Module):
             out[OUT_FLOW_TARGET] = noise - actions
             out[OUT_FLOW_TIME] = time
             expert_embeds = self.flow.embed(state, x_t, time)
-        prefix_out, suffix_out, expert_out = self._joint(embeds, pad, s_tok, s_mask, expert_embeds)
-        hidden = prefix_out[torch.arange(B, device=pad.device), last]
+        # only [EOP] and the suffix are read from the backbone: the last layer skips the other rows
+        prefix_out, suffix_out, expert_out = self._joint(
+            embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None]
+        )
+        hidden = prefix_out[:, 0]
         out[OUT_DECISION_LOGITS] = F.linear(hidden, self.decision_weight())
         out[OUT_SUFFIX_HIDDEN] = suffix_out
         if expert_out is not None:

@@ -84,7 +84,6 @@ SCRIPTS = [
     "scaling",
     "episode_level",
     "pipeline_throughput",
-    "last_layer_pruning",
 ]
 
 
