@@ -1,0 +1,46 @@
+"""Run the package's CLIs as child processes, a few at a time, each with one torch thread."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: int, what: str) -> float:
+    """Run ``cmds`` (``max_parallel`` at once), output to ``logs``; stop with the log tail on a failure.
+
+    Returns the wall time in seconds."""
+    t0 = time.perf_counter()
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        "HF_HUB_OFFLINE": "1",
+        "TQDM_MININTERVAL": "10",
+    }
+    pending = list(zip(cmds, logs))
+    running: list[tuple[subprocess.Popen, Sequence[str], Path]] = []
+    while pending or running:
+        while pending and len(running) < max(1, max_parallel):
+            cmd, lg = pending.pop(0)
+            lg.parent.mkdir(parents=True, exist_ok=True)
+            running.append(
+                (subprocess.Popen(list(cmd), stdout=lg.open("w"), stderr=subprocess.STDOUT, env=env), cmd, lg)
+            )
+        time.sleep(0.5)
+        for job in list(running):
+            p, cmd, lg = job
+            rc = p.poll()
+            if rc is None:
+                continue
+            running.remove(job)
+            if rc != 0:
+                for q, _, _ in running:
+                    q.terminate()
+                tail = "".join(lg.read_text().splitlines(keepends=True)[-30:])
+                raise SystemExit(f"{what} failed ({' '.join(cmd[2:])}), log {lg}:\n{tail}")
+    return time.perf_counter() - t0

@@ -1,0 +1,169 @@
+"""``onetwovla-main``: the README's first command, end to end on a CPU.
+
+    onetwovla-main                       # Hotpot: collect, train OneTwoVLA + flat, evaluate, report
+    onetwovla-main task=cocktail train_minutes=10 root=runs/cocktail
+
+1. ``onetwovla-collect``: scripted-expert demonstrations with their reasoning annotation;
+2. ``onetwovla-train`` for each method, side by side with one core each, each sized to
+   ``train_minutes`` of wall time by measuring its own speed (``train.time_budget_s``);
+3. ``onetwovla-eval`` for each method on held-out seeds (collection seeds excluded);
+4. one report (``report.json``, ``report.md``, plots) and the mp4 rollouts.
+
+Models read object tokens (one token per object row of the simulator), the observation mode that
+learns within minutes on two cores; ``model_size=tiny_pixels`` runs the same on pixels.
+Every step resumes if the job is started again with the same arguments.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from onetwovla.cli._jobs import run_jobs
+
+log = logging.getLogger(__name__)
+
+
+@hydra.main(config_path="../recipes", config_name="main", version_base=None)
+def _main(cfg: DictConfig) -> None:
+    from onetwovla.eval.episodes import EpisodeResult
+    from onetwovla.eval.report import write_report
+
+    t_start = time.perf_counter()
+    root = Path(cfg.root)
+    task = cfg.task
+    py = sys.executable
+    common = [f"root={root}", f"task={task.id}"]
+    timings = {}
+    print(
+        f"onetwovla-main: task {task.name} ({task.id}), methods {list(cfg.methods)}, root {root}\n"
+        f"  observation: object tokens"
+        + ("" if cfg.model_size == "tiny" else f" ({cfg.model_size})")
+        + f"; {cfg.collect.episodes} demonstrations; {cfg.train_minutes} min of training per method"
+        f"{' (side by side, one core each)' if cfg.parallel else ''}; {cfg.eval.episodes} held-out episodes",
+        flush=True,
+    )
+
+    # 1. demonstrations
+    c = task.collect
+    dataset = Path(task.dataset)
+    collect_cmd = [
+        py,
+        "-m",
+        "onetwovla.cli.collect",
+        f"task={task.name}",
+        f"episodes={cfg.collect.episodes}",
+        f"root={dataset}",
+        *(f"{k}={v}" for k, v in c.items() if k != "episodes"),  # seed, failures, interaction, ...
+        f"workers={cfg.collect.workers}",
+    ]
+    print(f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}", flush=True)
+    timings["collect_s"] = run_jobs([collect_cmd], [root / "logs" / "collect.log"], 1, "collection")
+    print(f"      done in {timings['collect_s']:.0f} s", flush=True)
+
+    # 2. training, one process per method
+    budget = float(cfg.train_minutes) * 60
+    train_cmds = [
+        [
+            py,
+            "-m",
+            "onetwovla.cli.train",
+            *common,
+            f"method={m}",
+            "threads=1",
+            f"model.size={cfg.model_size}",
+            f"train.time_budget_s={budget}",
+            f"train.time_limit_s={budget * 1.1}",
+            *cfg.train_overrides,
+        ]
+        for m in cfg.methods
+    ]
+    print(
+        f"[2/3] training {', '.join(cfg.methods)} ({cfg.train_minutes} min each); logs in {root / 'logs'}",
+        flush=True,
+    )
+    timings["train_s"] = run_jobs(
+        train_cmds,
+        [root / "logs" / f"train_{m}.log" for m in cfg.methods],
+        len(cfg.methods) if cfg.parallel else 1,
+        "training",
+    )
+    trained = {}
+    for m in cfg.methods:
+        s = json.loads((root / task.id / m / "train_summary.json").read_text())
+        trained[m] = {k: s[k] for k in ("step", "wall_s", "last_losses", "last_val")}
+        print(
+            f"      {m}: {s['step']} steps in {s['wall_s']:.0f} s, train loss "
+            f"{s['last_losses'].get('loss', float('nan')):.3f}, "
+            f"val loss {s['last_val'].get('loss', float('nan')):.3f}",
+            flush=True,
+        )
+
+    # 3. evaluation on held-out seeds
+    ev = cfg.eval
+    eval_cmds = [
+        [
+            py,
+            "-m",
+            "onetwovla.cli.evaluate",
+            *common,
+            f"method={m}",
+            "threads=1",
+            f"eval.episodes={ev.episodes}",
+            f"eval.videos={ev.videos}",
+            f"eval.num_envs={ev.num_envs}",
+            *cfg.eval_overrides,
+        ]
+        for m in cfg.methods
+    ]
+    print(f"[3/3] evaluating on {ev.episodes} held-out episodes each", flush=True)
+    timings["eval_s"] = run_jobs(
+        eval_cmds,
+        [root / "logs" / f"eval_{m}.log" for m in cfg.methods],
+        len(cfg.methods) if cfg.parallel else 1,
+        "evaluation",
+    )
+
+    summaries, episodes, videos = {}, {}, []
+    for m in cfg.methods:
+        rep = json.loads((root / task.id / m / "eval" / "report.json").read_text())
+        summaries[m] = rep["summaries"][m]
+        episodes[m] = {t: [EpisodeResult(**r) for r in rs] for t, rs in rep["episodes"][m].items()}
+        videos += [r.video for rs in episodes[m].values() for r in rs if r.video]
+    timings["total_s"] = time.perf_counter() - t_start
+    paths = write_report(
+        root / "report",
+        summaries,
+        episodes,
+        extra={
+            "timings_s": timings,
+            "training": trained,
+            "observation": cfg.model_size,
+            "config": OmegaConf.to_container(cfg, resolve=True),
+        },
+    )
+    print("\n" + paths["markdown"].read_text())
+    print(
+        f"time: collect {timings['collect_s']:.0f} s, train {timings['train_s']:.0f} s, "
+        f"eval {timings['eval_s']:.0f} s, total {timings['total_s'] / 60:.1f} min"
+    )
+    print("report: " + ", ".join(str(p) for p in paths.values()))
+    print("videos:\n  " + "\n  ".join(videos))
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.WARNING)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    _main()
+
+
+if __name__ == "__main__":
+    main()

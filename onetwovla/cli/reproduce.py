@@ -1,0 +1,204 @@
+"""Reproduce the capability table (paper Sec. 4) in simulation: every task x OneTwoVLA / flat / dual-system.
+
+    python -m onetwovla.cli.reproduce
+    python -m onetwovla.cli.reproduce tasks=[hotpot,grounding_single] train_minutes=30
+
+For each task recipe: collect its demonstrations, train every method (the dual-system's System
+One with the next-step prefix; its System Two is the task's OneTwoVLA model), evaluate all on
+held-out seeds; then one report with the capability rows and the paper's targets. Each stage is
+skipped or resumed when its output exists, so an interrupted study continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from onetwovla.cli._jobs import run_jobs
+
+LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
+TARGETS = {
+    "long_horizon_avg": ">= 85%, and >= 25 points above flat",
+    "recovery": ">= 80% of injected errors recovered",
+    "interaction": ">= 95% of interactions handled",
+    "grounding_single": ">= 85%, flat <= 20%",
+}
+
+
+def _task_cfg(task_id: str, root: Path) -> dict:
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    overrides = [f"task={task_id}", f"root={root}"]
+    if GlobalHydra.instance().is_initialized():  # inside this Hydra app: same recipes folder
+        cfg = compose(config_name="config", overrides=overrides)
+    else:
+        with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
+            cfg = compose(config_name="config", overrides=overrides)
+    return OmegaConf.to_container(cfg, resolve=True)["task"]
+
+
+def _evaluated(run: Path, episodes: int) -> bool:
+    """An evaluation report with ``episodes`` episodes written after the run's last training."""
+    rep, trained = run / "eval" / "report.json", run / "train_summary.json"
+    if not (rep.is_file() and trained.is_file()) or rep.stat().st_mtime < trained.stat().st_mtime:
+        return False
+    summaries = list(json.loads(rep.read_text())["summaries"].values())
+    return bool(summaries) and all(s["episodes"] == episodes for per in summaries for s in per.values())
+
+
+def capability_rows(summaries: dict[str, dict[str, dict]]) -> dict[str, dict[str, float | None]]:
+    """The paper's capability rows from ``{method: {task_id: summary}}``."""
+    rows: dict[str, dict[str, float | None]] = {}
+    for m, per in summaries.items():
+        lh = [per[t]["success_rate"] for t in LONG_HORIZON if t in per]
+        err = sum(per[t]["errors_injected"] for t in per)
+        rec = sum(per[t]["errors_recovered"] for t in per)
+        inter = sum(per[t]["interactions"] for t in per)
+        handled = sum(per[t]["interactions_handled"] for t in per)
+        rows[m] = {
+            "long_horizon_avg": sum(lh) / len(lh) if lh else None,
+            "recovery": rec / err if err else None,
+            "interaction": handled / inter if inter else None,
+            "grounding_single": per["grounding_single"]["success_rate"]
+            if "grounding_single" in per
+            else None,
+        }
+    return rows
+
+
+def capability_table(rows: dict[str, dict[str, float | None]]) -> str:
+    cols = list(TARGETS)
+    lines = ["| method | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    for m, r in rows.items():
+        cells = ["-" if r[c] is None else f"{100 * r[c]:.0f}%" for c in cols]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines.append("| paper target | " + " | ".join(TARGETS[c] for c in cols) + " |")
+    return "\n".join(lines)
+
+
+@hydra.main(config_path="../recipes", config_name="reproduce", version_base=None)
+def _main(cfg: DictConfig) -> None:
+    from onetwovla.eval.episodes import EpisodeResult
+    from onetwovla.eval.report import write_report
+
+    t0 = time.perf_counter()
+    root = Path(cfg.root)
+    py = sys.executable
+    logs = root / "logs"
+    methods = list(cfg.methods)
+    tasks = {t: _task_cfg(t, root) for t in cfg.tasks}
+    timings: dict[str, float] = {}
+
+    cmds, lgs = [], []
+    for tid, t in tasks.items():
+        c = t["collect"]
+        cmds.append(
+            [
+                py,
+                "-m",
+                "onetwovla.cli.collect",
+                f"task={t['name']}",
+                f"episodes={c['episodes'] if cfg.collect_episodes is None else cfg.collect_episodes}",
+                f"root={t['dataset']}",
+                *(f"{k}={v}" for k, v in c.items() if k != "episodes"),  # seed, failures, ...
+                f"workers={cfg.collect_workers}",
+            ]
+        )
+        lgs.append(logs / f"collect_{tid}.log")
+    print(f"collecting {len(cmds)} datasets under {root / 'data'}", flush=True)
+    timings["collect_s"] = run_jobs(cmds, lgs, 1, "collection")
+
+    budget = float(cfg.train_minutes) * 60
+    order = [m for m in methods if m != "dual_system"] + [m for m in methods if m == "dual_system"]
+    cmds, lgs = [], []
+    for tid in tasks:
+        for m in order:
+            if (root / tid / m / "train_summary.json").is_file():
+                continue
+            cmds.append(
+                [
+                    py,
+                    "-m",
+                    "onetwovla.cli.train",
+                    f"task={tid}",
+                    f"method={m}",
+                    f"root={root}",
+                    "threads=1",
+                    f"model.size={cfg.model_size}",
+                    f"train.time_budget_s={budget}",
+                    f"train.time_limit_s={budget * 1.1}",
+                    *cfg.train_overrides,
+                ]
+            )
+            lgs.append(logs / f"train_{tid}_{m}.log")
+    print(
+        f"training {len(cmds)} runs ({cfg.train_minutes} min each, {cfg.max_parallel} at a time)", flush=True
+    )
+    timings["train_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "training")
+
+    cmds, lgs = [], []
+    for tid in tasks:
+        for m in methods:
+            if _evaluated(root / tid / m, int(cfg.eval_episodes)):
+                continue
+            cmds.append(
+                [
+                    py,
+                    "-m",
+                    "onetwovla.cli.evaluate",
+                    f"task={tid}",
+                    f"method={m}",
+                    f"root={root}",
+                    "threads=1",
+                    f"eval.episodes={cfg.eval_episodes}",
+                    f"eval.videos={cfg.eval_videos}",
+                ]
+            )
+            lgs.append(logs / f"eval_{tid}_{m}.log")
+    print(f"evaluating {len(cmds)} (task, method) pairs on {cfg.eval_episodes} held-out episodes", flush=True)
+    timings["eval_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "evaluation")
+
+    summaries: dict[str, dict[str, dict]] = {m: {} for m in methods}
+    episodes: dict[str, dict[str, list]] = {m: {} for m in methods}
+    for tid in tasks:
+        for m in methods:
+            rep = json.loads((root / tid / m / "eval" / "report.json").read_text())
+            ((task_name, s),) = rep["summaries"][m].items()
+            summaries[m][tid] = s
+            episodes[m][tid] = [EpisodeResult(**r) for r in rep["episodes"][m][task_name]]
+    rows = capability_rows(summaries)
+    timings["total_s"] = time.perf_counter() - t0
+    paths = write_report(
+        root / "report",
+        summaries,
+        episodes,
+        extra={
+            "capabilities": rows,
+            "targets": TARGETS,
+            "timings_s": timings,
+            "config": OmegaConf.to_container(cfg, resolve=True),
+        },
+    )
+    cap = capability_table(rows)
+    (root / "report" / "capabilities.md").write_text(cap + "\n")
+    print("\n" + paths["markdown"].read_text() + "\n" + cap)
+    print(f"\ntotal {timings['total_s'] / 60:.0f} min; report in {root / 'report'}")
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.WARNING)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    _main()
+
+
+if __name__ == "__main__":
+    main()

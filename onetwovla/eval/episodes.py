@@ -1,0 +1,115 @@
+"""Per-episode bookkeeping of the paper's metrics (Sec. 4), read from the simulator's ``info`` events.
+
+``EpisodeEvents`` turns the event lists of ``info["events"]`` into cumulative numeric counters
+(numeric so they pass through TorchRL's info reader and collectors):
+
+=========================  ====================================================================
+``ev.success``             the task succeeded at some step of the episode
+``ev.subtasks``            ``subtask_done`` events
+``ev.failures``            injected errors that happened (``failure`` events)
+``ev.recovered``           failures followed by a completed subtask (the failed step was redone)
+``ev.interactions``        human requests / interruptions (``human_said`` not of kind ``answer``)
+``ev.questions``           times the robot spoke (``robot_said``)
+``ev.answers``             human answers to the robot's questions
+``ev.reference_type``      grounding reference type index in ``REFERENCE_TYPES`` (-1: none)
+=========================  ====================================================================
+
+An interaction counts as handled when the episode then succeeds (the human's request changes
+what success means in these tasks), matching the paper's subtask-level count per interaction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+REFERENCE_TYPES: tuple[str, ...] = ("name", "spatial", "attribute", "semantic")
+COUNTERS = (
+    "ev.success",
+    "ev.subtasks",
+    "ev.failures",
+    "ev.recovered",
+    "ev.interactions",
+    "ev.questions",
+    "ev.answers",
+    "ev.reference_type",
+)
+
+
+class EpisodeEvents(gym.Wrapper):
+    """Adds the cumulative counters above to ``info`` at reset and every step."""
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.c = {k: 0 for k in COUNTERS}
+        self.pending_failures = 0
+        ref = info.get("reference_type")
+        if ref is None:
+            ref = getattr(self.env.unwrapped, "reference_type", None)
+        self.c["ev.reference_type"] = REFERENCE_TYPES.index(ref) if ref in REFERENCE_TYPES else -1
+        self._events(info)
+        return obs, self._info(info)
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self._events(info)
+        if info.get("success"):
+            self.c["ev.success"] = 1
+        return obs, r, term, trunc, self._info(info)
+
+    def _events(self, info: dict) -> None:
+        for ev in info.get("events", ()):
+            kind = ev.get("type")
+            if kind == "failure":
+                self.c["ev.failures"] += 1
+                self.pending_failures += 1
+            elif kind == "subtask_done":
+                self.c["ev.subtasks"] += 1
+                self.c["ev.recovered"] += self.pending_failures
+                self.pending_failures = 0
+            elif kind == "human_said":
+                key = "ev.answers" if ev.get("kind") == "answer" else "ev.interactions"
+                self.c[key] += 1
+            elif kind == "robot_said":
+                self.c["ev.questions"] += 1
+
+    def _info(self, info: dict) -> dict:
+        out = dict(info)
+        out["success"] = np.bool_(info.get("success", False))
+        out.update({k: np.int64(v) for k, v in self.c.items()})
+        return out
+
+
+@dataclass
+class EpisodeResult:
+    """One evaluated episode."""
+
+    task: str
+    seed: int
+    success: bool
+    steps: int
+    subtasks: int = 0
+    failures: int = 0
+    recovered: int = 0
+    interactions: int = 0
+    interactions_handled: int = 0
+    questions: int = 0
+    answers: int = 0
+    reference_type: str | None = None
+    num_reasoning: int = 0
+    num_unparseable: int = 0
+    num_forced_act: int = 0
+    reasoning_time_s: float = 0.0
+    reasoning_wall_s: float = 0.0
+    completion_time_s: float = 0.0
+    """Robot time: control steps at 20 Hz plus the modelled reasoning latency the robot stood still
+    for (sequential reasoning); for the dual-system, reasoning runs alongside acting."""
+    video: str | None = None
+    trace: list[dict] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("trace")
+        return d

@@ -1,0 +1,135 @@
+"""Aggregate episode results into the paper's metrics; JSON, markdown table and plots."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from onetwovla.eval.episodes import REFERENCE_TYPES, EpisodeResult
+
+
+def summarize(results: Sequence[EpisodeResult]) -> dict:
+    """Success rate, recoveries / errors, interactions handled, grounding per reference type,
+    reasoning calls and the share of robot time spent reasoning, completion time."""
+    n = len(results)
+    if n == 0:
+        raise ValueError("no episodes to summarize")
+    succ = [r for r in results if r.success]
+    failures = sum(r.failures for r in results)
+    inter = sum(r.interactions for r in results)
+    total_time = sum(r.completion_time_s for r in results)
+    out = {
+        "episodes": n,
+        "success_rate": len(succ) / n,
+        "successes": len(succ),
+        "errors_injected": failures,
+        "errors_recovered": sum(min(r.recovered, r.failures) for r in results),
+        "recovery_rate": (sum(min(r.recovered, r.failures) for r in results) / failures)
+        if failures
+        else None,
+        "interactions": inter,
+        "interactions_handled": sum(r.interactions_handled for r in results),
+        "interaction_rate": (sum(r.interactions_handled for r in results) / inter) if inter else None,
+        "questions_asked": sum(r.questions for r in results),
+        "reasoning_calls_per_episode": sum(r.num_reasoning for r in results) / n,
+        "unparseable_reasoning": sum(r.num_unparseable for r in results),
+        "forced_actions": sum(r.num_forced_act for r in results),
+        "reasoning_time_share": (sum(r.reasoning_time_s for r in results) / total_time)
+        if total_time
+        else 0.0,
+        "reasoning_wall_s_per_episode": sum(r.reasoning_wall_s for r in results) / n,
+        "completion_time_s_success": (sum(r.completion_time_s for r in succ) / len(succ)) if succ else None,
+        "steps_per_episode": sum(r.steps for r in results) / n,
+    }
+    per_type = {}
+    for t in REFERENCE_TYPES:
+        rs = [r for r in results if r.reference_type == t]
+        if rs:
+            per_type[t] = {"episodes": len(rs), "success_rate": sum(r.success for r in rs) / len(rs)}
+    if per_type:
+        out["grounding"] = per_type
+    return out
+
+
+def _fmt(v, pct=True) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{100 * v:.0f}%" if pct else f"{v:.1f}"
+    return str(v)
+
+
+def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
+    """``{method: {task: summary}}`` -> one markdown table, a row per (task, method)."""
+    head = (
+        "| task | method | success | recovered / errors | interactions handled | reasoning calls / ep "
+        "| reasoning time share | completion time (s) | grounding by type |"
+    )
+    lines = [head, "|" + "---|" * 9]
+    tasks = sorted({t for per in summaries.values() for t in per})
+    for task in tasks:
+        for method, per in summaries.items():
+            s = per.get(task)
+            if s is None:
+                continue
+            rec = f"{s['errors_recovered']}/{s['errors_injected']}" if s["errors_injected"] else "-"
+            inter = f"{s['interactions_handled']}/{s['interactions']}" if s["interactions"] else "-"
+            g = s.get("grounding")
+            gtxt = ", ".join(f"{k} {100 * v['success_rate']:.0f}%" for k, v in g.items()) if g else "-"
+            lines.append(
+                f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}) | {rec} "
+                f"| {inter} | {s['reasoning_calls_per_episode']:.1f} | {_fmt(s['reasoning_time_share'])} "
+                f"| {_fmt(s['completion_time_s_success'], pct=False)} | {gtxt} |"
+            )
+    return "\n".join(lines)
+
+
+def write_report(
+    out_dir: str | Path,
+    summaries: Mapping[str, Mapping[str, dict]],
+    episodes: Mapping[str, Mapping[str, Sequence[EpisodeResult]]] | None = None,
+    extra: dict | None = None,
+) -> dict[str, Path]:
+    """``report.json``, ``report.md`` and ``success.png`` / ``reasoning_share.png`` under ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"summaries": summaries, **(extra or {})}
+    if episodes is not None:
+        payload["episodes"] = {
+            m: {t: [r.to_dict() for r in rs] for t, rs in per.items()} for m, per in episodes.items()
+        }
+    paths = {"json": out / "report.json", "markdown": out / "report.md"}
+    paths["json"].write_text(json.dumps(payload, indent=2))
+    paths["markdown"].write_text(markdown_table(summaries) + "\n")
+    paths.update(plot(out, summaries))
+    return paths
+
+
+def plot(out_dir: Path, summaries: Mapping[str, Mapping[str, dict]]) -> dict[str, Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(summaries)
+    tasks = sorted({t for per in summaries.values() for t in per})
+    paths = {}
+    for key, fname, label in (
+        ("success_rate", "success.png", "success rate"),
+        ("reasoning_time_share", "reasoning_share.png", "share of robot time reasoning"),
+    ):
+        fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(tasks), 3.2))
+        width = 0.8 / max(1, len(methods))
+        for i, m in enumerate(methods):
+            vals = [summaries[m].get(t, {}).get(key) or 0.0 for t in tasks]
+            ax.bar([j + i * width for j in range(len(tasks))], vals, width, label=m)
+        ax.set_xticks([j + width * (len(methods) - 1) / 2 for j in range(len(tasks))], tasks)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        paths[fname.split(".")[0]] = out_dir / fname
+        fig.savefig(paths[fname.split(".")[0]], dpi=100)
+        plt.close(fig)
+    return paths

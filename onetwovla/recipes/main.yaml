@@ -1,0 +1,28 @@
+# The main job (onetwovla-main): collect demonstrations of one task, train the tiny OneTwoVLA and the
+# flat baseline side by side (one core each), evaluate both on held-out seeds, print the table.
+# Observation mode: object tokens (what learns in minutes on a CPU); model.size=tiny_pixels for pixels.
+defaults:
+  - task: hotpot
+  - _self_
+  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: disabled
+
+root: runs/main
+methods: [onetwovla, flat]
+collect:
+  episodes: 100
+  workers: 2
+train_minutes: 9.0                         # wall-time budget of each training run (both run at once)
+train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
+eval:
+  episodes: 20
+  videos: 2
+  num_envs: 2
+eval_overrides: []
+model_size: tiny
+parallel: true                             # train (and evaluate) the methods at the same time
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null

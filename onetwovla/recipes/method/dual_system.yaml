@@ -1,0 +1,15 @@
+# Dual-system baseline (paper Sec. 4.1, after Hi Robot): System Two (the OneTwoVLA model of the same
+# task, queried in reasoning mode only) every `call_every` steps, its answer arriving after the
+# modelled latency; System One (trained here, prefix = instruction + next-step command) keeps acting
+# on the latest, possibly stale, command.
+name: dual_system
+prefix_mode: next_step
+reasoner_run: ${root}/${task.id}/onetwovla
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0}
+policy:
+  method: dual_system
+  replan_every: 4
+  ensemble_k: 0.01
+dual: {call_every: 20, min_latency_steps: 1}
+backend: {max_reasoning_tokens: 160}
+timing: parallel

@@ -1,0 +1,11 @@
+# Flat VLA baseline (pi0 in the paper): same model class and data, prefix = instruction (+ human
+# utterances), no decision token, no reasoning; always acts.
+name: flat
+prefix_mode: instruction
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0}
+policy:
+  method: flat
+  replan_every: 4
+  ensemble_k: 0.01
+backend: {}
+timing: sequential

@@ -1,0 +1,28 @@
+# Reproduction of the paper's capability table in simulation (long, not run in CI):
+#   python -m onetwovla.cli.reproduce                      # CPU, object tokens
+#   python -m onetwovla.cli.reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
+# OneTwoVLA vs flat vs dual-system on long-horizon planning (Hotpot, Cocktail, TomatoEgg), error
+# recovery (Hotpot misaligned grasp, TomatoEgg slip), interaction (Hotpot, Cocktail) and Single-Env
+# grounding. Paper targets (real robot): long-horizon avg >= 85% and 25 points above flat; >= 80% of
+# injected errors recovered; >= 95% of interactions handled; grounding >= 85% with flat <= 20%.
+defaults:
+  - _self_
+  - override hydra/hydra_logging: disabled
+  - override hydra/job_logging: disabled
+
+root: runs/capabilities
+tasks: [hotpot, cocktail, tomato_egg, hotpot_recovery, hotpot_hri, grounding_single]
+methods: [onetwovla, flat, dual_system]
+collect_workers: 2
+collect_episodes: null                     # null: each task's collect.episodes
+train_minutes: 20.0                        # per (task, method) run
+train_overrides: [train.batch_size=32, train.val_every=200, train.checkpoint_every=200, train.steps=50000]
+eval_episodes: 20
+eval_videos: 1
+model_size: tiny
+max_parallel: 2                            # child processes at once (one torch thread each)
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null

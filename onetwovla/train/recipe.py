@@ -1,0 +1,272 @@
+"""Train one method on one task from a recipe (``recipes/``: task file x method file).
+
+The recipe is a plain mapping (Hydra's composed config as a dict)::
+
+    task:   name, dataset dir, env switches, reasoning fields          (recipes/task/*.yaml)
+    method: name, prefix mode (reasoning | instruction | next_step),
+            loss weights, policy settings                              (recipes/method/*.yaml)
+    model:  size (tiny | tiny_pixels | pi0), config overrides
+    sample: SampleConfig fields;  train: TrainConfig fields
+    run_dir, val_fraction, vocab_size, threads
+
+Derived sizes (vocabulary, special ids, object rows and width, proprio and action widths) are
+read from the dataset and the tokenizer here, not written in the recipe. The deployable
+checkpoint ``<run_dir>/checkpoints/step_*/model/`` holds the model (safetensors + config JSON), its
+tokenizer directory and ``policy.json`` (method, prefix mode, proprio offsets) for ``onetwovla-eval``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Iterable, Mapping
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from onetwovla.data.annotation import EpisodeAnnotation
+from onetwovla.data.prompt import human_line, prefix_text, robot_line
+from onetwovla.data.samples import FrameSource, SampleConfig, TrainingSampler
+from onetwovla.data.supervision import SupervisionConfig
+from onetwovla.data.tokenizer import OneTwoTokenizer
+from onetwovla.train.config import TrainConfig
+from onetwovla.train.trainer import Trainer, TrainResult
+
+log = logging.getLogger(__name__)
+
+POLICY_FILE = "policy.json"
+
+
+def corpus(annotations: Iterable[EpisodeAnnotation]) -> list[str]:
+    """Every text a model trained on these episodes reads or writes (for the tokenizer)."""
+    out: list[str] = []
+    for ann in annotations:
+        out.append(prefix_text(ann.instruction))
+        for iv in ann.intervals:
+            for r in (iv.reasoning, iv.updated, iv.outdated):
+                if r is not None:
+                    out.append(r.render())
+            out.extend(iv.interaction)
+            if iv.question is not None:
+                out += [
+                    robot_line(iv.question.question),
+                    human_line(iv.question.answer),
+                    iv.question.after_answer.render(),
+                ]
+            if iv.intervention is not None:
+                out.append(human_line(iv.intervention.utterance))
+            for g in iv.grounding:
+                out.append(prefix_text(g.instruction))
+                out += [r.render() for r in (g.reasoning, g.updated) if r is not None]
+    return out
+
+
+def build_tokenizer(kind: str, texts: list[str], vocab_size: int) -> OneTwoTokenizer:
+    """``phrase`` (merges across words, see :mod:`onetwovla.train.phrase_tokenizer`) or ``word``
+    (``OneTwoTokenizer.build``)."""
+    if kind == "phrase":
+        from onetwovla.train.phrase_tokenizer import build_phrase_tokenizer
+
+        return build_phrase_tokenizer(texts, vocab_size)
+    if kind == "word":
+        return OneTwoTokenizer.build(texts, vocab_size=vocab_size)
+    raise ValueError(f"tokenizer must be 'phrase' or 'word', got {kind!r}")
+
+
+def split_source(
+    src: FrameSource, val_fraction: float, seed: int = 0
+) -> tuple[FrameSource, FrameSource | None]:
+    """Hold out whole episodes (at least one when ``val_fraction > 0`` and there are two or more)."""
+    n_ep = len(src.bounds)
+    n_val = int(round(val_fraction * n_ep))
+    if val_fraction > 0 and n_ep >= 2:
+        n_val = max(1, n_val)
+    n_val = min(n_val, n_ep - 1)
+    if n_val <= 0:
+        return src, None
+    order = np.random.default_rng(seed).permutation(n_ep)
+    val_eps = set(order[:n_val].tolist())
+
+    def take(eps: list[int], name: str) -> FrameSource:
+        rows = np.concatenate([np.arange(*src.bounds[e]) for e in eps])
+        lengths = [int(src.bounds[e][1] - src.bounds[e][0]) for e in eps]
+        bounds = np.stack([np.cumsum([0, *lengths[:-1]]), np.cumsum(lengths)], axis=1)
+
+        def sel(a):
+            return None if a is None else np.asarray(a)[rows]
+
+        return FrameSource(
+            name,
+            np.asarray(src.images)[rows],
+            [src.annotations[e] for e in eps],
+            bounds,
+            sel(src.objects),
+            sel(src.proprio),
+            sel(src.action),
+        )
+
+    train_eps = [e for e in range(n_ep) if e not in val_eps]
+    return take(train_eps, f"{src.name}:train"), take(sorted(val_eps), f"{src.name}:val")
+
+
+class ResumableSampler:
+    """A ``TrainingSampler`` whose random state is saved with the training checkpoints."""
+
+    def __init__(self, inner: TrainingSampler) -> None:
+        self.inner = inner
+
+    def sample(self, batch_size: int):
+        return self.inner.sample(batch_size)
+
+    def state_dict(self) -> dict:
+        return {"mixture": self.inner.buffer.sampler.state_dict(), "rng": self.inner.rng.bit_generator.state}
+
+    def load_state_dict(self, state: Mapping) -> None:
+        self.inner.buffer.sampler.load_state_dict(state["mixture"])
+        self.inner.rng.bit_generator.state = state["rng"]
+
+
+def model_config(
+    size: str,
+    tok: OneTwoTokenizer,
+    sampler: TrainingSampler,
+    sample_cfg: SampleConfig,
+    overrides: Mapping | None = None,
+):
+    from onetwovla.envs.catalogue import NUM_CATEGORIES
+    from onetwovla.modules import OneTwoVLAConfig
+
+    makers = {
+        "tiny": OneTwoVLAConfig.tiny,
+        "tiny_pixels": OneTwoVLAConfig.tiny_pixels,
+        "pi0": OneTwoVLAConfig.pi0,
+    }
+    if size not in makers:
+        raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
+    images = sampler.sources[0].images  # (N, C, H, W, 3)
+    derived = dict(
+        vocab_size=tok.vocab_size,
+        pad_id=tok.pad_id,
+        bos_id=tok.bos_id,
+        eos_id=tok.eos_id,
+        eop_id=tok.eop_id,
+        bor_id=tok.bor_id,
+        boa_id=tok.boa_id,
+        max_objects=max(1, sampler.max_objects),
+        object_dim=max(3, sampler.object_dim),
+        num_object_categories=NUM_CATEGORIES,
+        state_dim=sampler.proprio_dim,
+        action_dim=sampler.action_dim,
+        action_horizon=sample_cfg.action_horizon,
+        state_history=len(sample_cfg.state_offsets),
+        num_cameras=images.shape[1],
+        image_size=images.shape[2],
+        max_prefix_len=sample_cfg.max_prefix_len,
+        max_suffix_len=sample_cfg.max_suffix_len,
+    )
+    over = dict(overrides or {})
+    if "vision" in over and isinstance(over["vision"], Mapping):
+        from onetwovla.modules import VisionConfig
+
+        v = dict(over["vision"])
+        if "cnn_channels" in v:
+            v["cnn_channels"] = tuple(v["cnn_channels"])
+        over["vision"] = VisionConfig(**v)
+    derived.update(over)
+    return makers[size](**derived)
+
+
+def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:
+    s = dict(cfg.get("sample", {}))
+    sup = dict(s.pop("supervision", {}) or {})
+    sup.update(cfg.get("task", {}).get("supervision", {}) or {})  # task-specific supervision rules
+    sup["prefix_mode"] = prefix_mode
+    if "state_offsets" in s:
+        s["state_offsets"] = tuple(s["state_offsets"])
+    return SampleConfig(**s, seed=seed, supervision=SupervisionConfig(**sup))
+
+
+def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
+    """Build data, tokenizer, model, loss and trainer from ``cfg`` and train (resuming if possible)."""
+    from onetwovla.modules import OneTwoVLA, OneTwoVLALoss
+
+    torch.set_num_threads(int(cfg.get("threads", 1)))
+    task, method = cfg["task"], cfg["method"]
+    run_dir = Path(cfg["run_dir"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    data_dir = Path(task["dataset"])
+    if not data_dir.exists():
+        raise FileNotFoundError(
+            f"task.dataset {data_dir} does not exist: collect it first (onetwovla-collect)"
+        )
+    tcfg = TrainConfig.from_dict(dict(cfg.get("train", {})))
+
+    src = FrameSource.from_dataset(data_dir)
+    train_src, val_src = split_source(src, float(cfg.get("val_fraction", 0.1)), seed=tcfg.seed)
+    tok_dir = run_dir / "tokenizer"
+    if (tok_dir / "tokenizer.json").exists() or (tok_dir / "onetwovla_tokenizer.json").exists():
+        tok = OneTwoTokenizer.load(tok_dir)
+    else:
+        tok = build_tokenizer(
+            cfg.get("tokenizer", "phrase"), corpus(src.annotations), int(cfg.get("vocab_size", 1024))
+        )
+        tok.save(tok_dir)
+    scfg = _sample_config(cfg, method["prefix_mode"], tcfg.seed)
+    sampler = TrainingSampler([train_src], tok, scfg)
+    val = (
+        TrainingSampler(
+            [val_src],
+            tok,
+            replace(scfg, seed=tcfg.seed + 1),
+        )
+        if val_src is not None
+        else None
+    )
+    if val is not None and val.max_objects != sampler.max_objects:
+        val = TrainingSampler(
+            [val_src], tok, replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects)
+        )
+
+    mcfg = model_config(
+        cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, cfg.get("model", {}).get("overrides")
+    )
+    model = OneTwoVLA(mcfg)
+    model.set_normalization(sampler.stats())
+    loss = OneTwoVLALoss(model, **dict(method.get("loss", {})))
+    policy_meta = {
+        "task": task["name"],
+        "method": method["name"],
+        "prefix_mode": method["prefix_mode"],
+        "state_offsets": list(scfg.state_offsets),
+        "dataset": str(data_dir),
+        "train_episodes": len(train_src.bounds),
+        "val_episodes": 0 if val_src is None else len(val_src.bounds),
+    }
+
+    def export(m, directory: Path) -> None:
+        m.save_pretrained(directory, tokenizer=tok)
+        (Path(directory) / POLICY_FILE).write_text(json.dumps(policy_meta, indent=2))
+
+    log.info(
+        "training %s on %s: %d parameters, %d train / %s val episodes, %d frames",
+        method["name"],
+        task["name"],
+        model.num_parameters(),
+        len(train_src.bounds),
+        policy_meta["val_episodes"],
+        sampler.num_robot_frames,
+    )
+    trainer = Trainer(
+        model,
+        loss,
+        ResumableSampler(sampler),
+        run_dir,
+        tcfg,
+        val_sampler=ResumableSampler(val) if val is not None else None,
+        extra_meta={"policy": policy_meta},
+        progress=progress,
+        export=export,
+    )
+    return trainer.fit()

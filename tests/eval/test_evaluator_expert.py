@@ -1,0 +1,35 @@
+"""The evaluator driven by the scripted expert reports the expert's own success on the same seeds."""
+
+import gymnasium as gym
+import pytest
+import torch
+
+import onetwovla.envs  # noqa: F401
+from onetwovla.envs.rollout import run_expert
+from onetwovla.eval import EvalConfig, evaluate
+from onetwovla.eval.expert import ExpertDriven, NullPolicy
+from onetwovla.policy import StateLayout
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.mark.parametrize("task,kwargs", [("GroundingSingle", {}), ("Hotpot", {"misalign_prob": 1.0})])
+def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
+    torch.set_num_threads(1)
+    cfg = EvalConfig(task=task, episodes=4, num_envs=2, env_kwargs=kwargs, videos=1)
+    env = gym.make(cfg.env_id, **kwargs)
+    direct = [run_expert(env, seed=s).success for s in cfg.seeds]
+    layout = StateLayout(
+        max_objects=env.unwrapped.num_objects, object_dim=env.observation_space["objects"].shape[1]
+    )
+    summary, results = evaluate(
+        NullPolicy(), layout, cfg, out_dir=tmp_path, name="expert", wrappers=[ExpertDriven]
+    )
+    assert [r.seed for r in results] == cfg.seeds
+    assert [r.success for r in results] == direct
+    assert summary["success_rate"] == pytest.approx(sum(direct) / len(direct))
+    assert summary["success_rate"] >= 0.75
+    if task == "Hotpot":
+        assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
+        assert all(r.subtasks >= 3 for r in results if r.success)
+    assert results[0].video and (tmp_path / "videos").is_dir()

@@ -1,0 +1,119 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from onetwovla.eval import EpisodeEvents, EpisodeResult, markdown_table, summarize, write_report
+from onetwovla.eval.video import annotate, write_mp4
+
+
+class Scripted(gym.Env):
+    """Emits a fixed list of events, one list per step."""
+
+    observation_space = gym.spaces.Box(0, 1, (1,))
+    action_space = gym.spaces.Box(0, 1, (1,))
+
+    def __init__(self, script):
+        self.script = script
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.zeros(1, np.float32), {"events": [], "success": False, "reference_type": "spatial"}
+
+    def step(self, action):
+        evs = self.script[self.t]
+        self.t += 1
+        return (
+            np.zeros(1, np.float32),
+            0.0,
+            False,
+            False,
+            {"events": evs, "success": self.t == len(self.script)},
+        )
+
+
+def test_episode_events_counts_failures_recoveries_and_interactions():
+    script = [
+        [{"type": "failure"}],
+        [{"type": "human_said", "kind": "request"}],
+        [{"type": "robot_said"}],
+        [{"type": "human_said", "kind": "answer"}],
+        [{"type": "subtask_done"}],
+        [{"type": "failure"}],
+    ]
+    env = EpisodeEvents(Scripted(script))
+    _, info = env.reset()
+    assert info["ev.reference_type"] == 1  # "spatial"
+    for _ in script:
+        *_, info = env.step(np.zeros(1))
+    c = {k: int(v) for k, v in info.items() if k.startswith("ev.")}
+    assert c == {
+        "ev.success": 1,
+        "ev.subtasks": 1,
+        "ev.failures": 2,
+        "ev.recovered": 1,
+        "ev.interactions": 1,
+        "ev.questions": 1,
+        "ev.answers": 1,
+        "ev.reference_type": 1,
+    }
+
+
+def _r(success, **kw):
+    return EpisodeResult(task="T", seed=0, success=success, steps=100, **kw)
+
+
+def test_summary_metrics_and_table(tmp_path):
+    rs = [
+        _r(
+            True,
+            failures=1,
+            recovered=1,
+            interactions=1,
+            interactions_handled=1,
+            num_reasoning=4,
+            reasoning_time_s=2.0,
+            completion_time_s=10.0,
+            reference_type="name",
+        ),
+        _r(
+            False,
+            failures=1,
+            recovered=0,
+            interactions=1,
+            num_reasoning=2,
+            reasoning_time_s=1.0,
+            completion_time_s=10.0,
+            reference_type="spatial",
+        ),
+        _r(True, completion_time_s=6.0, reference_type="name"),
+    ]
+    s = summarize(rs)
+    assert s["success_rate"] == pytest.approx(2 / 3)
+    assert (s["errors_recovered"], s["errors_injected"], s["recovery_rate"]) == (1, 2, 0.5)
+    assert (s["interactions_handled"], s["interactions"]) == (1, 2)
+    assert s["reasoning_calls_per_episode"] == 2.0
+    assert s["reasoning_time_share"] == pytest.approx(3.0 / 26.0)
+    assert s["completion_time_s_success"] == pytest.approx(8.0)
+    assert s["grounding"] == {
+        "name": {"episodes": 2, "success_rate": 1.0},
+        "spatial": {"episodes": 1, "success_rate": 0.0},
+    }
+    table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
+    assert "| T | onetwovla | 2/3 (67%) | 1/2 | 1/2 | 2.0 | 12% | 8.0 | name 100%, spatial 0% |" in table
+    paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
+    assert all(p.is_file() for p in paths.values())
+    with pytest.raises(ValueError, match="no episodes"):
+        summarize([])
+
+
+def test_annotated_frames_make_an_mp4(tmp_path):
+    img = np.zeros((16, 16, 3), np.uint8)
+    frame = annotate(
+        [img, img], 3, 1, "Scene description: a pot.\nNow I need to: dip the beef.", "Which one?"
+    )
+    assert frame.shape[1] == 96 and frame.shape[0] % 2 == 0 and frame.dtype == np.uint8
+    assert frame[48:].max() > 0  # text was drawn
+    import imageio.v3 as iio
+
+    path = write_mp4(tmp_path / "v.mp4", [frame] * 5, fps=20)
+    assert iio.imread(path, plugin="pyav").shape[0] == 5

@@ -1,0 +1,79 @@
+"""The policies on a real (randomly initialised) tiny OneTwoVLA: prefix building, KV-cache subsets."""
+
+from functools import partial
+
+import torch
+from fake_env import D_OBJ, FakeTask, K
+from torchrl.collectors import Collector
+from torchrl.envs import SerialEnv
+
+from onetwovla.data import keys
+from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
+from onetwovla.policy import ModelBackend, OneTwoPolicy, PolicyConfig, StateLayout
+from onetwovla.policy import layout as L
+from onetwovla.policy.backend import subset_cache
+from onetwovla.policy.env import make_env
+from onetwovla.train.phrase_tokenizer import build_phrase_tokenizer
+
+
+def _backend():
+    tok = build_phrase_tokenizer(
+        ["Instruction: Reach 1.0.", "Scene description: A goal.", "Human: Hurry up."], 300
+    )
+    cfg = OneTwoVLAConfig.tiny(
+        vocab_size=tok.vocab_size,
+        pad_id=tok.pad_id,
+        bos_id=tok.bos_id,
+        eos_id=tok.eos_id,
+        eop_id=tok.eop_id,
+        bor_id=tok.bor_id,
+        boa_id=tok.boa_id,
+        max_objects=K,
+        object_dim=D_OBJ,
+        action_horizon=4,
+        num_object_categories=4,
+    )
+    torch.manual_seed(0)
+    return ModelBackend(OneTwoVLA(cfg), tok, max_reasoning_tokens=6)
+
+
+def test_cache_subset_matches_encoding_the_subset():
+    be = _backend()
+    lay = StateLayout(max_objects=K, object_dim=D_OBJ, action_horizon=4, ensemble_slots=1)
+    from onetwovla.policy.backend import ObsBatch
+
+    objects = torch.randn(3, K, D_OBJ)
+    objects[..., 0], objects[..., 1] = torch.tensor([1.0, 2.0, 0.0, 3.0]), 1.0  # category ids, visible
+    obs = ObsBatch(state=torch.randn(3, 3, 7), objects=objects, ref_objects=objects.flip(0))
+    texts = ["Instruction: Reach 1.0.", "Instruction: Reach 1.0.\nHuman: Hurry up.", "Instruction: x"]
+    cache, n_in = be.encode(obs, texts)
+    idx = torch.tensor([2, 0])
+    sub = subset_cache(cache, idx)
+    ref, _ = be.encode(obs.index(idx), [texts[2], texts[0]])
+    # the subset keeps the full batch's padding; compare on the real keys
+    for a, b in ((sub.hidden, ref.hidden),):
+        assert torch.allclose(a, b, atol=1e-5)
+    noise = torch.zeros(2, 4, 7)
+    a1 = be.model.sample_actions(sub, obs.state[idx], noise=noise)
+    a2 = be.model.sample_actions(ref, obs.state[idx], noise=noise)
+    assert torch.allclose(a1, a2, atol=1e-4)
+    assert lay.action_horizon == be.action_horizon
+
+
+def test_real_model_policy_in_collector_with_mixed_decisions():
+    be = _backend()
+    be.decide = lambda cache: torch.full((cache.batch_size,), keys.BOA)  # only the forced reasoning
+    lay = StateLayout(max_objects=K, object_dim=D_OBJ, action_horizon=4, ensemble_slots=1)
+    env = SerialEnv(
+        2, [partial(make_env, partial(FakeTask, horizon=h), lay, seeds=[s]) for h, s in ((5, 1), (40, 2))]
+    )
+    pol = OneTwoPolicy(be, PolicyConfig(replan_every=4, state_offsets=(5, 1, 0)), lay)
+    coll = Collector(env, pol, frames_per_batch=24, total_frames=24, auto_register_policy_transforms=False)
+    (batch,) = list(coll)
+    coll.shutdown()
+    dec = batch[L.DECISION]
+    # env 0 restarts at step 5 and 10 with forced reasoning while env 1 acts at the same query steps
+    assert dec[0, 5] == keys.BOR and dec[1, 5] == keys.BOA
+    assert torch.isfinite(batch["action"]).all()
+    # six random tokens do not parse: R stays empty, the calls are counted
+    assert batch["next", L.NUM_UNPARSEABLE][0, 4] == 1 and batch["next", L.REASONING_LEN].max() == 0

@@ -1,0 +1,146 @@
+"""Every recipe composes, and every method trains and evaluates end to end with tiny overrides."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+from conftest import METHODS, TASKS, compose
+
+from onetwovla.eval.recipe import evaluate_from_recipe
+from onetwovla.train.config import TrainConfig
+from onetwovla.train.recipe import train_from_recipe
+
+TINY = [
+    "train.steps=2",
+    "train.batch_size=4",
+    "train.log_every=1",
+    "train.checkpoint_every=2",
+    "train.val_every=2",
+    "train.val_batches=1",
+    "val_fraction=0.5",
+    "eval.episodes=1",
+    "eval.max_steps=12",
+    "eval.videos=0",
+    "eval.num_envs=1",
+    "threads=1",
+]
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("method", METHODS)
+def test_every_task_pairs_with_every_method(task, method):
+    cfg = compose([f"task={task}", f"method={method}", "root=/r"])
+    assert cfg["run_dir"] == f"/r/{task}/{method}"
+    assert cfg["task"]["dataset"].startswith(f"/r/data/{task}")
+    assert cfg["method"]["prefix_mode"] in ("reasoning", "instruction", "next_step")
+    TrainConfig.from_dict(cfg["train"])  # the train block is a valid TrainConfig
+    import onetwovla.envs
+
+    assert cfg["task"]["name"] in onetwovla.envs.TASKS
+    if method == "dual_system":
+        assert cfg["method"]["reasoner_run"] == f"/r/{task}/onetwovla"
+
+
+def test_main_recipe_composes():
+    cfg = compose(["root=/m"], name="main")
+    assert cfg["methods"] == ["onetwovla", "flat"] and cfg["task"]["id"] == "hotpot"
+    assert cfg["task"]["dataset"] == "/m/data/hotpot"
+
+
+@pytest.mark.slow
+def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
+    torch.set_num_threads(1)
+    for method in ("onetwovla", "flat", "dual_system"):  # dual_system reads the onetwovla run
+        cfg = compose([f"method={method}", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY])
+        res = train_from_recipe(cfg)
+        assert res.step == 2 and (res.checkpoint / "model" / "policy.json").is_file()
+        summary, results, paths = evaluate_from_recipe(cfg)
+        assert summary["episodes"] == 1 and results[0].steps == 12
+        rep = json.loads(paths["json"].read_text())
+        assert rep["summaries"][method]["Hotpot"]["episodes"] == 1
+        if method == "onetwovla":
+            assert results[0].num_reasoning >= 1  # reasoning is forced at the start
+        if method == "flat":
+            assert results[0].num_reasoning == 0
+
+
+@pytest.mark.slow
+def test_cli_entry_points(hotpot_dataset, tmp_path):
+    args = [f"root={tmp_path}", f"task.dataset={hotpot_dataset}", "method=flat", *TINY]
+    out = subprocess.run(
+        [sys.executable, "-m", "onetwovla.cli.train", *args], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout[out.stdout.index("{") :])["step"] == 2
+    out = subprocess.run(
+        [sys.executable, "-m", "onetwovla.cli.evaluate", *args], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "| Hotpot | flat |" in out.stdout and "report.json" in out.stdout
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_every_task_recipe_builds_its_eval_envs(task, tmp_path):
+    """The task's evaluation env switches are valid: a short expert-driven evaluation runs."""
+    import gymnasium as gym
+
+    from onetwovla.eval import EvalConfig, evaluate
+    from onetwovla.eval.expert import ExpertDriven, NullPolicy
+    from onetwovla.policy import StateLayout
+
+    t = compose([f"task={task}", f"root={tmp_path}"])["task"]
+    cfg = EvalConfig(
+        task=t["name"], episodes=1, num_envs=1, env_kwargs=t["eval_env_kwargs"], max_steps=5, videos=0
+    )
+    env = gym.make(cfg.env_id, **cfg.env_kwargs)
+    layout = StateLayout(
+        max_objects=env.observation_space["objects"].shape[0],
+        object_dim=env.observation_space["objects"].shape[1],
+    )
+    summary, results = evaluate(NullPolicy(), layout, cfg, wrappers=[ExpertDriven])
+    assert results[0].steps == 5 and summary["episodes"] == 1
+
+
+def test_reproduce_recipe_and_capability_rows():
+    from onetwovla.cli.reproduce import capability_rows, capability_table
+
+    cfg = compose(["root=/c"], name="reproduce")
+    assert set(cfg["methods"]) == {"onetwovla", "flat", "dual_system"} and "grounding_single" in cfg["tasks"]
+
+    def s(rate, err=0, rec=0, inter=0, handled=0):
+        return {
+            "success_rate": rate,
+            "errors_injected": err,
+            "errors_recovered": rec,
+            "interactions": inter,
+            "interactions_handled": handled,
+        }
+
+    rows = capability_rows(
+        {
+            "onetwovla": {
+                "hotpot": s(1.0),
+                "cocktail": s(0.5, inter=4, handled=3),
+                "hotpot_recovery": s(0.5, err=4, rec=2),
+                "grounding_single": s(0.9),
+            }
+        }
+    )
+    assert rows["onetwovla"] == {
+        "long_horizon_avg": 0.75,
+        "recovery": 0.5,
+        "interaction": 0.75,
+        "grounding_single": 0.9,
+    }
+    assert "| onetwovla | 75% | 50% | 75% | 90% |" in capability_table(rows)
+
+
+def test_task_supervision_overrides_reach_the_sampler():
+    from onetwovla.train.recipe import _sample_config
+
+    g = _sample_config(compose(["task=grounding_single"]), "reasoning", 0)
+    h = _sample_config(compose(["task=hotpot", "method=flat"]), "instruction", 0)
+    assert g.supervision.grounding_pred_reasoning == 0.5 and g.supervision.prefix_mode == "reasoning"
+    assert h.supervision.grounding_pred_reasoning == 0.0 and h.supervision.prefix_mode == "instruction"
