@@ -403,13 +403,23 @@ class TrainingSampler:
         return self._vl_count
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
-        """Normalisation statistics over the robot frames of all sources (recomputed, not averaged)."""
+        """Normalisation statistics over the robot frames of all sources (recomputed, not averaged):
+        proprio, actions and, with object rows, the feature columns of the visible rows."""
         robot = [s for s in self.sources if s.proprio is not None and len(_robot_rows(s))]
         if not robot:
             raise ValueError("no robot frames: no statistics")
         proprio = np.concatenate([s.proprio[_robot_rows(s)] for s in robot])
         action = np.concatenate([s.action[_robot_rows(s)] for s in robot])
-        return {keys.STATE: compute_stats(proprio), keys.ACTION: compute_stats(action)}
+        out = {keys.STATE: compute_stats(proprio), keys.ACTION: compute_stats(action)}
+        rows = [
+            s.objects[_robot_rows(s)].reshape(-1, s.objects.shape[-1]) for s in robot if s.objects is not None
+        ]
+        if rows:
+            rows = np.concatenate(rows)
+            rows = rows[rows[:, keys.OBJ_VISIBLE] > 0.5, keys.OBJ_FEATURES :]  # visible rows only
+            if len(rows):
+                out[keys.OBJECTS] = compute_stats(rows)
+        return out
 
     def stats_tensors(self) -> dict[str, dict[str, torch.Tensor]]:
         return {k: {s: torch.from_numpy(v) for s, v in d.items()} for k, d in self.stats().items()}

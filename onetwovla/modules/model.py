@@ -49,6 +49,8 @@ logger = logging.getLogger(__name__)
 WEIGHTS_NAME = "model.safetensors"
 CONFIG_NAME = "config.json"
 TOKENIZER_DIR = "tokenizer"
+CONSTANT_STD = 1e-6
+"""Std below which a proprio/action dimension counts as constant (see ``set_normalization``)."""
 
 # Training-forward output keys (read by OneTwoVLALoss).
 OUT_DECISION_LOGITS = "decision_logits"
@@ -163,9 +165,24 @@ class OneTwoVLA(nn.Module):
         """Set mean/std of proprio and actions: ``{keys.STATE: {"mean", "std"}, keys.ACTION: {...}}``.
 
         Values are per-dimension (D_s,) / (D_a,) array-likes (LeRobot dataset-stats layout); extra
-        fields (min, max, q01...) are ignored and a std below 1e-6 (a constant dimension) becomes 1.
+        fields (min, max, q01...) are ignored. A std below ``CONSTANT_STD`` marks a constant
+        dimension (e.g. rotation deltas of an expert that never turns the gripper). For proprio it
+        becomes 1 (shift only), so an input that leaves its training value stays bounded. For
+        actions it becomes ``CONSTANT_STD``: the normalised training target of such a dimension is
+        0, and un-normalising maps whatever the flow sampler leaves there (normalised units, noise
+        of scale 1; Sec. "Framework of OneTwoVLA", pi0's flow matching) back to the training value
+        instead of executing it as a raw command (a residual of 0.05 would become a 0.05 rad turn
+        per step).
+        Optional ``keys.OBJECTS`` stats (per feature column, ``object_dim - OBJ_FEATURES`` values,
+        over visible rows) standardise the object-token features (``ObjectEncoder``).
         They are buffers, so they are saved with the weights. Batches carry raw values.
         """
+        if keys.OBJECTS in stats and self.config.uses_objects:
+            obj = stats[keys.OBJECTS]
+            for field in ("mean", "std"):
+                if field not in obj:
+                    raise KeyError(f"normalisation stats for {keys.OBJECTS!r} lack {field!r}")
+            self.objects.set_normalization(obj["mean"], obj["std"])
         for key, prefix, dim in (
             (keys.STATE, "state", self.config.state_dim),
             (keys.ACTION, "action", self.config.action_dim),
@@ -183,9 +200,8 @@ class OneTwoVLA(nn.Module):
                 if field == "std" and bool((value < 0).any()):
                     raise ValueError(f"normalisation {key}.std must be >= 0")
                 if field == "std":
-                    value = torch.where(
-                        value < 1e-6, torch.ones_like(value), value
-                    )  # constant dims: shift only
+                    fill = 1.0 if key == keys.STATE else CONSTANT_STD
+                    value = torch.where(value < CONSTANT_STD, torch.full_like(value, fill), value)
                 getattr(self, f"{prefix}_{field}").copy_(value)
 
     def normalize_state(self, state: Tensor) -> Tensor:
@@ -538,6 +554,10 @@ class OneTwoVLA(nn.Module):
             raise ValueError(f"{cfg_path}: not a OneTwoVLA config (model_type {payload.get('model_type')!r})")
         model = cls(OneTwoVLAConfig.from_dict(payload["config"]))
         missing, unexpected = load_model(model, str(w_path), strict=False, device=str(device))
+        optional = {"objects.feature_mean", "objects.feature_std"}  # absent from older checkpoints
+        if optional & set(missing):
+            logger.warning("%s: no object feature normalisation stored; using raw features", w_path)
+        missing = [k for k in missing if k not in optional]
         if missing or unexpected:
             raise ValueError(
                 f"{w_path}: weights do not match the config (missing {sorted(missing)[:5]}, "

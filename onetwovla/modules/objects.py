@@ -4,10 +4,15 @@ Row layout (``onetwovla.data.keys``): column ``OBJ_CATEGORY`` is the catalogue c
 (0 = empty row), ``OBJ_VISIBLE`` is 1.0 when the base camera sees the object, ``OBJ_FEATURES:`` are
 continuous features (zero while hidden). A token is ``category_embed[id] + visible_embed[flag] +
 feature_proj(features) + frame_embed[current|reference]``; empty rows are padding (masked keys).
+The features are standardised first with per-column mean/std of the visible rows of the training
+data (``set_normalization``; identity until set), as proprio and actions are: raw positions in
+metres vary by a few centimetres between scenes, too little signal for a linear projection to
+read at grasping precision within a short training run.
 """
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from onetwovla.data import keys
@@ -21,6 +26,26 @@ class ObjectEncoder(nn.Module):
         self.visible_embed = nn.Embedding(2, width)
         self.feature_proj = nn.Linear(object_dim - keys.OBJ_FEATURES, width)
         self.frame_embed = nn.Embedding(2, width)  # 0 = current observation, 1 = reference
+        n = object_dim - keys.OBJ_FEATURES
+        self.register_buffer("feature_mean", torch.zeros(n))
+        self.register_buffer("feature_std", torch.ones(n))
+
+    @torch.no_grad()
+    def set_normalization(self, mean, std) -> None:
+        """Per-feature-column mean/std (``object_dim - OBJ_FEATURES`` values each); a std below
+        1e-6 (a column constant in the data) becomes 1 (shift only)."""
+        n = self.feature_mean.numel()
+        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
+        std = torch.as_tensor(std, dtype=torch.float32).reshape(-1)
+        if mean.numel() != n or std.numel() != n:
+            raise ValueError(
+                f"object feature normalisation needs {n} values (object_dim - {keys.OBJ_FEATURES}), "
+                f"got mean {mean.numel()} / std {std.numel()}"
+            )
+        if bool((std < 0).any()):
+            raise ValueError("object feature std must be >= 0")
+        self.feature_mean.copy_(mean)
+        self.feature_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
 
     def forward(self, rows: Tensor, frame: int, key: str = keys.OBJECTS) -> tuple[Tensor, Tensor]:
         """(B, K, D_obj) rows -> tokens (B, K, W) and mask (B, K) (True on non-empty rows)."""
@@ -38,7 +63,8 @@ class ObjectEncoder(nn.Module):
                 f"[0, {self.num_categories}], got e.g. {cat_f[bad][0].item()}"
             )
         visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).long()
-        feats = rows[..., keys.OBJ_FEATURES :] * visible[..., None]
+        feats = (rows[..., keys.OBJ_FEATURES :] - self.feature_mean) / self.feature_std
+        feats = feats * visible[..., None]  # hidden rows carry no features
         tokens = self.category_embed(cat) + self.visible_embed(visible) + self.feature_proj(feats)
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

@@ -210,6 +210,11 @@ def test_stats(tok, robot_source, vl_source):
     np.testing.assert_allclose(st[keys.STATE]["mean"], allp.mean(0), rtol=1e-6)
     np.testing.assert_allclose(st[keys.STATE]["q99"], np.quantile(allp, 0.99, axis=0), rtol=1e-6)
     np.testing.assert_allclose(st[keys.ACTION]["std"], robot_source.action.std(0), rtol=1e-5)
+    if robot_source.objects is not None:  # object features: visible rows of robot frames only
+        rows = robot_source.objects.reshape(-1, robot_source.objects.shape[-1])
+        vis = rows[rows[:, keys.OBJ_VISIBLE] > 0.5, keys.OBJ_FEATURES :]
+        np.testing.assert_allclose(st[keys.OBJECTS]["mean"], vis.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(st[keys.OBJECTS]["std"], vis.std(0), rtol=1e-5, atol=1e-6)
     back = stats_from_json(stats_to_json(st))
     for k in st:
         for name in st[k]:

@@ -76,9 +76,61 @@ def test_set_normalization_checks_shapes():
         model.set_normalization({keys.STATE: {"mean": [0.0] * 7}})
 
 
-def test_constant_dimension_is_only_shifted():
+def test_constant_state_dimension_is_only_shifted():
     model = OneTwoVLA(OneTwoVLAConfig.tiny())
-    model.set_normalization({keys.ACTION: {"mean": [1.0] * 7, "std": [0.0] + [2.0] * 6}})
+    model.set_normalization({keys.STATE: {"mean": [1.0] * 7, "std": [0.0] + [2.0] * 6}})
     x = torch.full((1, 1, 7), 3.0)
-    assert model.normalize_action(x)[0, 0, 0] == 2.0
-    torch.testing.assert_close(model.unnormalize_action(model.normalize_action(x)), x)
+    assert model.normalize_state(x)[0, 0, 0] == 2.0
+    assert model.normalize_state(x)[0, 0, 1] == 1.0
+
+
+def test_constant_action_dimension_unnormalises_to_its_value():
+    """A dimension the demonstrations never move (rotation deltas of an expert that never turns)
+    has target 0 after normalisation; a residual of the sampler there must not become a command."""
+    model = OneTwoVLA(OneTwoVLAConfig.tiny())
+    std = [0.01, 0.01, 0.01, 0.0, 0.0, 0.0, 0.04]
+    model.set_normalization({keys.ACTION: {"mean": [0.0] * 6 + [0.04], "std": std}})
+    demo = torch.tensor([[[0.02, -0.01, 0.0, 0.0, 0.0, 0.0, 0.08]]])
+    assert model.normalize_action(demo)[0, 0, 3:6].abs().max() == 0.0
+    residual = torch.full((1, 1, 7), 0.5)  # normalised units, as left by an imperfect flow
+    raw = model.unnormalize_action(residual)
+    assert raw[0, 0, 3:6].abs().max() < 1e-5  # radians: the gripper does not turn
+    torch.testing.assert_close(raw[0, 0, :3], torch.full((3,), 0.005))
+    torch.testing.assert_close(model.unnormalize_action(model.normalize_action(demo)), demo)
+
+
+def test_object_features_are_standardised_and_optional_in_checkpoints(tmp_path):
+    """Object-token features are standardised with the data's per-column stats (raw metres give a
+    linear projection little to read); checkpoints without those stats still load (identity)."""
+    cfg = OneTwoVLAConfig.tiny(obs_mode="objects")
+    model = OneTwoVLA(cfg)
+    n = cfg.object_dim - keys.OBJ_FEATURES
+    mean, std = torch.full((n,), 0.1), torch.full((n,), 0.05)
+    std[-1] = 0.0  # a constant column: shift only
+    model.set_normalization({keys.OBJECTS: {"mean": mean, "std": std}})
+    rows = torch.zeros(1, 2, cfg.object_dim)
+    rows[0, 0, keys.OBJ_CATEGORY], rows[0, 0, keys.OBJ_VISIBLE] = 1.0, 1.0
+    rows[0, 0, keys.OBJ_FEATURES :] = 0.15
+    rows[0, 1, keys.OBJ_CATEGORY] = 1.0  # hidden: features must stay zero
+    enc = model.objects
+    w = enc.feature_proj.weight
+    tokens, _ = enc(rows, 0)
+    base = enc.category_embed.weight[1] + enc.frame_embed.weight[0] + enc.feature_proj.bias
+    expect = torch.full((n,), 1.0)
+    expect[-1] = 0.05
+    torch.testing.assert_close(tokens[0, 0], base + enc.visible_embed.weight[1] + w @ expect)
+    feats_hidden = (-mean / enc.feature_std) * 0.0
+    torch.testing.assert_close(tokens[0, 1], base + enc.visible_embed.weight[0] + w @ feats_hidden)
+    with pytest.raises(ValueError, match="object feature normalisation"):
+        model.set_normalization({keys.OBJECTS: {"mean": [0.0], "std": [1.0]}})
+    model.save_pretrained(tmp_path / "m")
+    torch.testing.assert_close(OneTwoVLA.from_pretrained(tmp_path / "m").objects.feature_std, enc.feature_std)
+    # a checkpoint written before the statistics existed
+    from safetensors.torch import load_file, save_file
+
+    w_path = tmp_path / "m" / "model.safetensors"
+    new_keys = ("objects.feature_mean", "objects.feature_std")
+    state = {k: v for k, v in load_file(str(w_path)).items() if k not in new_keys}
+    save_file(state, str(w_path))
+    old = OneTwoVLA.from_pretrained(tmp_path / "m")
+    torch.testing.assert_close(old.objects.feature_std, torch.ones(n))
