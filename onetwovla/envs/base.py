@@ -68,6 +68,9 @@ OBJECT_COLUMNS: tuple[str, ...] = (
     "size_z",
     *(f"shape_{s}" for s in SHAPES),
     "held",
+    "grasp_dx",
+    "grasp_dy",
+    "grasp_dz",
 )
 OBJECT_DIM = len(OBJECT_COLUMNS)
 DEFAULT_NUM_OBJECTS = 12
@@ -623,6 +626,7 @@ class TabletopEnv(gym.Env):
         cam = self.data.cam_xpos[self._base_cam].copy()
         cam_r = self.data.cam_xmat[self._base_cam].reshape(3, 3).copy()
         tan_y = float(np.tan(np.deg2rad(self.model.cam_fovy[self._base_cam]) / 2.0))
+        tcp = self.ee_pos
         for i, key in enumerate(self.row_keys):
             o = self.objects[key]
             if not self._visible(o, cam, cam_r, tan_y):
@@ -641,6 +645,8 @@ class TabletopEnv(gym.Env):
                 *(2.0 * o.half),
                 *shape,
                 1.0 if o.held else 0.0,
+                # the object's grasp point relative to the gripper: what a reach has to close
+                *(o.grasp_point() - tcp),
             ]
         return rows
 

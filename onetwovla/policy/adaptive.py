@@ -212,6 +212,10 @@ class _StatefulPolicy(TensorDictModuleBase):
         prev = self._reasoning_text(st, i)
         prev_q = ReasoningContent.parse(prev, required=()).content.robot_question if prev else None
         write_text(st[L.REASONING], st[L.REASONING_LEN], i, content.render())
+        # training clamps the proprio history at the reference frame (the robot holds still while
+        # it reasons): start the history afresh from the current state
+        hist = st[L.PROPRIO_HISTORY]
+        hist[i] = hist[i, -1:].expand_as(hist[i])
         if ref_obs is None:
             self._set_reference(st, obs, torch.tensor([i]))
         else:
@@ -256,7 +260,10 @@ class _StatefulPolicy(TensorDictModuleBase):
             st[L.UTTERANCE_SEEN][i] = count[i]
 
         obs = self._obs(td, st)
-        if fresh.any():  # the first reasoning sees the current frame as its reference (as in training)
+        if self.cfg.method == "flat":  # flat is trained with reference = current frame (supervision)
+            self._set_reference(st, obs, torch.arange(n))
+            obs = self._obs(td, st)
+        elif fresh.any():  # the first reasoning sees the current frame as its reference (as in training)
             self._set_reference(st, obs, fresh.nonzero().flatten())
         hold = torch.zeros(n, dtype=torch.bool)
         self._step(td, st, obs, hold)

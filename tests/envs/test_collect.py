@@ -7,6 +7,7 @@ import pytest
 
 from onetwovla.cli.collect import CollectConfig, collect, episode_variant
 from onetwovla.data.storage import DemoDataset
+from onetwovla.envs.base import OBJECT_DIM
 
 
 def _cfg(root, episodes, **kw):
@@ -42,7 +43,7 @@ def test_same_seed_same_dataset_and_resume(tmp_path):
     assert resumed["new_episodes"] == 2
     a, b = _read(tmp_path / "a"), _read(tmp_path / "b")
     _same(a, b)
-    assert a[0][0]["base"].shape[1:] == (64, 64, 3) and a[0][3].shape[1:] == (12, 20)
+    assert a[0][0]["base"].shape[1:] == (64, 64, 3) and a[0][3].shape[1:] == (12, OBJECT_DIM)
     anns = [json.loads(x[4]) for x in a]
     assert [x["episode"] for x in anns] == [0, 1, 2]
     assert all(x["intervals"][0]["kind"] == "reasoning" for x in anns)
