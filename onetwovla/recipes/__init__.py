@@ -1,0 +1,1 @@
+"""Hydra recipes shipped with the package (task/ and method/ files, main and reproduce studies)."""
