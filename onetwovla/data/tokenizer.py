@@ -152,14 +152,25 @@ class OneTwoTokenizer:
 
     # ------------------------------------------------------------------ build / save / load
     @classmethod
-    def build(cls, corpus: Iterable[str], vocab_size: int = 1024, min_frequency: int = 1) -> OneTwoTokenizer:
+    def build(
+        cls,
+        corpus: Iterable[str],
+        vocab_size: int = 1024,
+        min_frequency: int = 1,
+        span_words: bool = False,
+        max_token_length: int | None = None,
+    ) -> OneTwoTokenizer:
         """Train a byte-level BPE on ``corpus``; ids 0-5 are the special tokens in ``SPECIAL_TOKENS``
-        order, then the 256 byte symbols, then merges up to ``vocab_size``."""
+        order, then the 256 byte symbols, then merges up to ``vocab_size``.
+
+        ``span_words=True`` lets merges cross word boundaries (no regex pre-split), so recurring
+        phrases of templated text become single tokens; ``max_token_length`` caps a token's length.
+        """
         from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
         from transformers import PreTrainedTokenizerFast
 
         tok = Tokenizer(models.BPE())
-        tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+        tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=not span_words)
         tok.decoder = decoders.ByteLevel()
         min_size = len(SPECIAL_TOKENS) + 256
         if vocab_size < min_size:
@@ -170,6 +181,7 @@ class OneTwoTokenizer:
             special_tokens=list(SPECIAL_TOKENS),
             initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
             show_progress=False,
+            max_token_length=max_token_length,
         )
         tok.train_from_iterator((str(t) for t in corpus), trainer=trainer)
         hf = PreTrainedTokenizerFast(
@@ -181,7 +193,7 @@ class OneTwoTokenizer:
             clean_up_tokenization_spaces=False,
         )
         ids = {t: tok.token_to_id(t) for t in SPECIAL_TOKENS}
-        return cls(hf, ids, source="built")
+        return cls(hf, ids, source="built:phrase-bpe" if span_words else "built")
 
     def save(self, directory: str | os.PathLike) -> None:
         """Write a standard tokenizer directory plus ``onetwovla_tokenizer.json`` (special ids)."""

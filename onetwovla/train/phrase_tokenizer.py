@@ -14,38 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from onetwovla.data.tokenizer import BOA, BOR, BOS, EOP, EOS, PAD, SPECIAL_TOKENS, OneTwoTokenizer
+from onetwovla.data.tokenizer import OneTwoTokenizer
 
 
 def build_phrase_tokenizer(
     corpus: Iterable[str], vocab_size: int = 1024, min_frequency: int = 2, max_token_length: int = 48
 ) -> OneTwoTokenizer:
     """Byte-level BPE whose merges may span spaces (tokens up to ``max_token_length`` characters)."""
-    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
-    from transformers import PreTrainedTokenizerFast
-
-    tok = Tokenizer(models.BPE())
-    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False)
-    tok.decoder = decoders.ByteLevel()
-    min_size = len(SPECIAL_TOKENS) + 256
-    if vocab_size < min_size:
-        raise ValueError(f"vocab_size={vocab_size} must be at least {min_size} (specials + 256 bytes)")
-    trainer = trainers.BpeTrainer(
-        vocab_size=vocab_size,
-        min_frequency=min_frequency,
-        special_tokens=list(SPECIAL_TOKENS),
-        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
-        show_progress=False,
-        max_token_length=max_token_length,
+    return OneTwoTokenizer.build(
+        corpus, vocab_size, min_frequency=min_frequency, span_words=True, max_token_length=max_token_length
     )
-    tok.train_from_iterator((str(t) for t in corpus), trainer=trainer)
-    hf = PreTrainedTokenizerFast(
-        tokenizer_object=tok,
-        bos_token=BOS,
-        eos_token=EOS,
-        pad_token=PAD,
-        additional_special_tokens=[EOP, BOR, BOA],
-        clean_up_tokenization_spaces=False,
-    )
-    ids = {t: tok.token_to_id(t) for t in SPECIAL_TOKENS}
-    return OneTwoTokenizer(hf, ids, source="built:phrase-bpe")
