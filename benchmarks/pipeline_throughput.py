@@ -70,7 +70,6 @@ def _policy(method: str, task: str, run_dir: Path | None):
     from onetwovla.envs import env_id
     from onetwovla.envs.catalogue import NUM_CATEGORIES
     from onetwovla.policy import ModelBackend, OneTwoPolicy, PolicyConfig, StateLayout
-    from onetwovla.policy.ensemble import slots_needed
 
     if run_dir is not None:
         from onetwovla.eval.recipe import load_backend
@@ -103,19 +102,7 @@ def _policy(method: str, task: str, run_dir: Path | None):
         label = "freshly initialised tiny (objects)"
     mc = backend.cfg
     pcfg = PolicyConfig(method="flat" if method == "flat" else "onetwovla")
-    layout = StateLayout(
-        max_objects=mc.max_objects,
-        object_dim=mc.object_dim,
-        num_cameras=mc.num_cameras,
-        image_size=mc.image_size,
-        state_dim=mc.state_dim,
-        action_dim=mc.action_dim,
-        action_horizon=mc.action_horizon,
-        ensemble_slots=slots_needed(mc.action_horizon, pcfg.replan_every),
-        history_len=pcfg.state_offsets[0] + 1,
-        use_objects=mc.uses_objects,
-        use_images=mc.uses_pixels,
-    )
+    layout = StateLayout.for_model(mc, pcfg)
     if method == "none":
         from onetwovla.eval.expert import NullPolicy
 

@@ -25,7 +25,6 @@ from onetwovla.policy import (
     PolicyConfig,
     StateLayout,
 )
-from onetwovla.policy.ensemble import slots_needed
 from onetwovla.train.checkpoint import deployable_model_dir
 from onetwovla.train.recipe import POLICY_FILE
 
@@ -67,20 +66,7 @@ def build_policy(cfg: Mapping):
         pol["latency"] = LatencyModel(**latency)
     pcfg = PolicyConfig(**pol)
     dual = pcfg.method == "dual_system"
-    layout = StateLayout(
-        max_objects=mc.max_objects,
-        object_dim=mc.object_dim,
-        num_cameras=mc.num_cameras,
-        image_size=mc.image_size,
-        state_dim=mc.state_dim,
-        action_dim=mc.action_dim,
-        action_horizon=mc.action_horizon,
-        ensemble_slots=slots_needed(mc.action_horizon, pcfg.replan_every),
-        history_len=pcfg.state_offsets[0] + 1,
-        use_objects=mc.uses_objects,
-        use_images=mc.uses_pixels,
-        dual_system=dual,
-    )
+    layout = StateLayout.for_model(mc, pcfg, dual_system=dual)
     if dual:
         reasoner_run = method.get("reasoner_run")
         if not reasoner_run:

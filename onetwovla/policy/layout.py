@@ -115,6 +115,28 @@ class StateLayout:
     utterance_bytes: int = 256
     dual_system: bool = False
 
+    @classmethod
+    def for_model(cls, model_cfg, policy_cfg, dual_system: bool = False) -> StateLayout:
+        """The layout a policy needs to drive a model of ``model_cfg`` (a ``OneTwoVLAConfig``)
+        under ``policy_cfg`` (a ``PolicyConfig``): shapes from the model, ensemble slots and
+        proprio history length from the policy."""
+        from onetwovla.policy.ensemble import slots_needed
+
+        return cls(
+            max_objects=model_cfg.max_objects,
+            object_dim=model_cfg.object_dim,
+            num_cameras=model_cfg.num_cameras,
+            image_size=model_cfg.image_size,
+            state_dim=model_cfg.state_dim,
+            action_dim=model_cfg.action_dim,
+            action_horizon=model_cfg.action_horizon,
+            ensemble_slots=slots_needed(model_cfg.action_horizon, policy_cfg.replan_every),
+            history_len=policy_cfg.state_offsets[0] + 1,
+            use_objects=model_cfg.uses_objects,
+            use_images=model_cfg.uses_pixels,
+            dual_system=dual_system,
+        )
+
     def specs(self) -> dict[str, tuple[tuple[int, ...], torch.dtype, float]]:
         """``key -> (shape, dtype, default)``."""
         i64, f32, u8, b = torch.int64, torch.float32, torch.uint8, torch.bool

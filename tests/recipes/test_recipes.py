@@ -6,7 +6,7 @@ import sys
 
 import pytest
 import torch
-from conftest import METHODS, TASKS, compose
+from recipe_helpers import METHODS, TASKS, compose
 
 from onetwovla.eval.recipe import evaluate_from_recipe
 from onetwovla.train.config import TrainConfig
