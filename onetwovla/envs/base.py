@@ -25,6 +25,7 @@ dicts), ``plan`` progress and, on a physics blow-up, ``truncation_reason``.
 from __future__ import annotations
 
 import logging
+import os
 import string
 from dataclasses import dataclass, field
 from typing import Any
@@ -73,6 +74,7 @@ OBJECT_COLUMNS: tuple[str, ...] = (
     "grasp_dz",
 )
 OBJECT_DIM = len(OBJECT_COLUMNS)
+_COL = {name: i for i, name in enumerate(OBJECT_COLUMNS)}
 DEFAULT_NUM_OBJECTS = 12
 PROPRIO_DIM = 7
 HIDDEN_GROUP = 5  # geom group of objects taken out of the scene (not rendered)
@@ -157,9 +159,15 @@ def primitive_geom(shape: str, size, rgb, pos=(0.0, 0.0, 0.0), euler=None) -> st
 class CameraPairRenderer:
     """Renders several fixed cameras side by side into one offscreen buffer and reads it back once
     (one GPU-CPU synchronisation per step instead of one per camera). Holds a GL context: never
-    pickled, created lazily by the env."""
+    pickled, created lazily by the env.
+
+    Where OpenGL is Mesa's software rasteriser (llvmpipe, a machine without a GPU), its worker
+    threads cost more than they save on 64x64 frames: unless ``LP_NUM_THREADS`` is set, the first
+    renderer of a process asks for rasterising in the calling thread (0.70 instead of 0.90 ms for
+    the two cameras on a 2-core machine). Drivers of real GPUs ignore the variable."""
 
     def __init__(self, model: mujoco.MjModel, size: int, cameras: tuple[str, ...]):
+        os.environ.setdefault("LP_NUM_THREADS", "0")
         from mujoco import gl_context
 
         self.size = int(size)
@@ -237,7 +245,8 @@ class TabletopEnv(gym.Env):
         self._ee_mocap = self.model.body_mocapid[self.model.body("ee").id]
         self._finger_qadr = [self.model.jnt_qposadr[self.model.joint(n).id] for n in ("finger_l", "finger_r")]
         self._base_cam = self.model.camera("base").id
-        self._gid = np.zeros(1, np.int32)
+        self._row_templates: dict[tuple[str, int], np.ndarray] = {}
+        self._vis_cache: tuple | None = None
         self._quat = np.zeros(4)
         self.objects: dict[str, SceneObject] = {}
         for s in specs:
@@ -606,48 +615,88 @@ class TabletopEnv(gym.Env):
             o._vis_local = pts  # type: ignore[attr-defined]
         return pts
 
-    def _visible(self, o: SceneObject, cam: np.ndarray, cam_r: np.ndarray, tan_y: float) -> bool:
-        """At least one ray from the base camera to a sample point of ``o`` hits ``o`` first."""
-        if not o.active:
-            return False
-        world = o.pos + self._vis_points(o) @ o.rot.T  # (P, 3)
+    def _static_row(self, o: SceneObject) -> np.ndarray:
+        """The columns of ``o``'s row that do not move: category, colour, size and shape (cached per
+        catalogue entry, so a reset that draws other objects gets other templates)."""
+        cache = self._row_templates
+        key = (o.key, id(o.entry))
+        row = cache.get(key)
+        if row is None:
+            rgb = o.spec.rgb or o.entry.rgb
+            shape = [1.0 if o.entry.shape == s else 0.0 for s in SHAPES]
+            row = np.zeros(OBJECT_DIM, np.float64)
+            row[[_COL["category"], _COL["visible"]]] = (o.entry.category_id, 1.0)
+            row[_COL["r"] : _COL["r"] + 3] = rgb
+            row[_COL["size_x"] : _COL["size_x"] + 3] = 2.0 * o.half
+            row[_COL["size_x"] + 3 : _COL["size_x"] + 3 + len(SHAPES)] = shape
+            cache[key] = row
+        return row
+
+    def visible_mask(self) -> np.ndarray:
+        """Per row: at least one ray from the base camera to a sample point of the object (inside
+        the camera frustum) hits the object first. The points of all objects are projected at once
+        and their rays go to MuJoCo in one ``mj_multiRay`` call."""
+        cam = self.data.cam_xpos[self._base_cam].copy()
+        cam_r = self.data.cam_xmat[self._base_cam].reshape(3, 3)
+        tan_y = float(np.tan(np.deg2rad(self.model.cam_fovy[self._base_cam]) / 2.0))
+        objs = [self.objects[key] for key in self.row_keys]
+        local, valid = self._vis_table(objs)  # (N, P, 3), (N, P)
+        pos = np.stack([o.pos for o in objs])
+        rot = np.stack([o.rot for o in objs])
+        world = pos[:, None, :] + np.einsum("npj,nij->npi", local, rot)
         pc = (world - cam) @ cam_r  # camera frame, looking along -z
-        depth = -pc[:, 2]
-        inside = (depth > 1e-3) & (np.abs(pc[:, 0]) <= tan_y * depth) & (np.abs(pc[:, 1]) <= tan_y * depth)
-        gid = self._gid
-        for w in world[inside]:
-            mujoco.mj_ray(self.model, self.data, cam, w - cam, None, 1, -1, gid)
-            if int(gid[0]) in o.geom_ids:
-                return True
-        return False
+        depth = -pc[..., 2]
+        lim = tan_y * depth
+        active = np.array([o.active for o in objs])
+        in_view = (depth > 1e-3) & (np.abs(pc[..., 0]) <= lim) & (np.abs(pc[..., 1]) <= lim)
+        inside = valid & active[:, None] & in_view
+        visible = np.zeros(len(objs), bool)
+        owners = np.nonzero(inside)[0]
+        n = len(owners)
+        if n == 0:
+            return visible
+        vec = np.ascontiguousarray((world[inside] - cam).reshape(-1))
+        geomid = np.empty(n, np.int32)
+        dist = np.empty(n, np.float64)
+        mujoco.mj_multiRay(
+            self.model, self.data, cam, vec, None, True, -1, geomid, dist, None, n, mujoco.mjMAXVAL
+        )
+        for i, g in zip(owners.tolist(), geomid.tolist()):
+            if not visible[i] and g in objs[i].geom_ids:
+                visible[i] = True
+        return visible
+
+    def _vis_table(self, objs: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
+        """Sample points of every row's object in its body frame, padded to one array (cached until
+        the objects change)."""
+        key = tuple(id(o) for o in objs) + tuple(id(o.entry) for o in objs)
+        if self._vis_cache is None or self._vis_cache[0] != key:
+            pts = [self._vis_points(o) for o in objs]
+            p = max(len(x) for x in pts)
+            local = np.zeros((len(objs), p, 3))
+            valid = np.zeros((len(objs), p), bool)
+            for i, x in enumerate(pts):
+                local[i, : len(x)] = x
+                valid[i, : len(x)] = True
+            self._vis_cache = (key, local, valid)
+        return self._vis_cache[1], self._vis_cache[2]
 
     def object_rows(self) -> np.ndarray:
         rows = np.zeros((self.num_objects, OBJECT_DIM), np.float32)
-        cam = self.data.cam_xpos[self._base_cam].copy()
-        cam_r = self.data.cam_xmat[self._base_cam].reshape(3, 3).copy()
-        tan_y = float(np.tan(np.deg2rad(self.model.cam_fovy[self._base_cam]) / 2.0))
         tcp = self.ee_pos
-        for i, key in enumerate(self.row_keys):
-            o = self.objects[key]
-            if not self._visible(o, cam, cam_r, tan_y):
-                continue
-            yaw = geo.yaw_of(o.rot)
-            shape = [1.0 if o.entry.shape == s else 0.0 for s in SHAPES]
-            rgb = o.spec.rgb or o.entry.rgb
-            rows[i] = [
-                o.entry.category_id,
-                1.0,
-                *o.pos,
-                np.sin(yaw),
-                np.cos(yaw),
-                geo.tilt_of(o.rot),
-                *rgb,
-                *(2.0 * o.half),
-                *shape,
-                1.0 if o.held else 0.0,
-                # the object's grasp point relative to the gripper: what a reach has to close
-                *(o.grasp_point() - tcp),
-            ]
+        for i in np.flatnonzero(self.visible_mask()).tolist():
+            o = self.objects[self.row_keys[i]]
+            row = self._static_row(o).copy()
+            r = o.rot
+            yaw = np.arctan2(r[1, 0], r[0, 0])
+            row[_COL["x"] : _COL["x"] + 3] = o.pos
+            row[_COL["yaw_sin"]] = np.sin(yaw)
+            row[_COL["yaw_cos"]] = np.cos(yaw)
+            row[_COL["tilt"]] = np.arccos(min(1.0, max(-1.0, r[2, 2])))
+            row[_COL["held"]] = 1.0 if o.held else 0.0
+            # the object's grasp point relative to the gripper: what a reach has to close
+            row[_COL["grasp_dx"] : _COL["grasp_dx"] + 3] = o.grasp_point() - tcp
+            rows[i] = row
         return rows
 
     def proprio(self) -> np.ndarray:

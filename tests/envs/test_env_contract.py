@@ -80,6 +80,54 @@ def test_hidden_food_rows_are_zero():
     assert row[keys.OBJ_VISIBLE] == 1.0 and row[keys.OBJ_CATEGORY] > 0
 
 
+def _visible_one_ray_at_a_time(env, o) -> bool:
+    """Reference for the batched visibility test: one ``mj_ray`` per sample point, in order."""
+    import mujoco
+
+    if not o.active:
+        return False
+    cam = env.data.cam_xpos[env._base_cam].copy()
+    cam_r = env.data.cam_xmat[env._base_cam].reshape(3, 3)
+    tan_y = np.tan(np.deg2rad(env.model.cam_fovy[env._base_cam]) / 2.0)
+    world = o.pos + env._vis_points(o) @ o.rot.T
+    pc = (world - cam) @ cam_r
+    depth = -pc[:, 2]
+    inside = (depth > 1e-3) & (np.abs(pc[:, 0]) <= tan_y * depth) & (np.abs(pc[:, 1]) <= tan_y * depth)
+    gid = np.zeros(1, np.int32)
+    for w in world[inside]:
+        mujoco.mj_ray(env.model, env.data, cam, w - cam, None, 1, -1, gid)
+        if int(gid[0]) in o.geom_ids:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_batched_visibility_matches_one_ray_at_a_time(task):
+    """All rays in one ``mj_multiRay`` call decide visibility exactly as single rays do, including
+    objects hidden by the arm, by containers or outside the frustum along an expert episode."""
+    from onetwovla.envs.experts import make_expert
+
+    env = gym.make(onetwovla.envs.env_id(task), render_cameras=False)
+    obs, _ = env.reset(seed=3)
+    expert = make_expert(env, seed=3)
+    u = env.unwrapped
+    seen = set()
+    for t in range(120):
+        obs, _, term, trunc, _ = env.step(expert.act(obs))
+        if t % 3:
+            continue
+        want = np.array([_visible_one_ray_at_a_time(u, u.objects[k]) for k in u.row_keys])
+        got = u.visible_mask()
+        assert np.array_equal(got, want), f"{task} step {t}: {got} != {want}"
+        assert np.array_equal(obs["objects"][: len(want), keys.OBJ_VISIBLE] == 1.0, want)
+        seen.update(want.tolist())
+        if term or trunc:
+            break
+    assert True in seen
+    if not task.startswith("Grounding"):  # grounding scenes stay in view for the whole reach
+        assert False in seen  # hidden rows occurred too
+
+
 @pytest.mark.parametrize(
     "action, match",
     [
