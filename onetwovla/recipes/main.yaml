@@ -12,7 +12,7 @@ methods: [onetwovla, flat]
 collect:
   episodes: 100
   workers: 2
-train_minutes: 9.0                         # wall-time budget of each training run (both run at once)
+train_minutes: 13.5                        # wall-time budget of each training run (both run at once)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:
   episodes: 20
