@@ -47,21 +47,22 @@ def main() -> None:
     root = Path(args.root).resolve()
     py = sys.executable
     cli = Path(onetwovla.cli.__file__).parent  # run the CLI files (Hydra finds ../recipes next to them)
-    robot, vl, merged = root / "data" / "robot", root / "data" / "vl", root / "data" / "robot_vl"
+    robot, vl = root / "data" / "robot", root / "data" / "vl"
     logs = root / "logs"
 
     if not (robot / "collect.json").exists() or not (robot / "meta" / "info.json").exists():
         run_jobs([[py, str(cli / "collect.py"), "task=GroundingOpenWorld", f"episodes={args.episodes}",
                    f"root={robot}", "seed=0", "workers=2"]], [logs / "collect.log"], 1, "collection")
-    if not (merged / "meta" / "info.json").exists():
+    if not (vl / "meta.json").exists() or len(list(vl.glob("shard-*.jsonl"))) == 0:
         run_jobs([[py, str(cli / "synth_vl.py"), f"root={vl}", f"num_samples={args.vl_samples}",
-                   f"grounding_fraction={args.grounding_fraction}", "seed=0", f"merge_with={robot}",
-                   f"merged={merged}"]], [logs / "synth_vl.log"], 1, "vision-language synthesis")
+                   f"grounding_fraction={args.grounding_fraction}", "seed=0"]],
+                 [logs / "synth_vl.log"], 1, "vision-language synthesis")
 
     common = ["task=grounding_open_world", f"root={root}", "threads=1",
               f"+sample.supervision.grounding_pred_reasoning={args.grounding_pred_reasoning}"]
-    data = {"onetwovla": [f"task.dataset={robot}"],
-            "onetwovla_vl": [f"task.dataset={merged}", f"sample.vl_ratio={args.vl_ratio}"]}
+    data = {"onetwovla": [f"task.dataset={robot}"],  # the trainer reads the VL shards directly
+            "onetwovla_vl": [f"task.dataset={robot}", f"method.vl.data={vl}",
+                             f"sample.vl_ratio={args.vl_ratio}"]}
     budget = args.train_minutes * 60
     if not args.skip_train:
         run_jobs(

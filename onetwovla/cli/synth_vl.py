@@ -1,10 +1,11 @@
 """``onetwovla-synth-vl``: synthetic embodied-reasoning vision-language data for co-training
 (paper Sec. 3.3; ``onetwovla.vl``).
 
-    onetwovla-synth-vl root=datasets/vl                       # the paper's 16,000 samples
+    onetwovla-synth-vl root=runs/data/vl                      # the paper's 16,000 samples; what
+                                                              # method=onetwovla_vl reads (root=runs)
     onetwovla-synth-vl root=datasets/vl_small num_samples=2000 seed=1 image_size=64
     onetwovla-synth-vl root=runs/data/vl merge_with=runs/data/grounding_open_world \
-        merged=runs/data/grounding_open_world_vl          # one folder for recipes/method/onetwovla_vl
+        merged=runs/data/grounding_open_world_vl          # also export robot + VL as one LeRobot folder
 
 Deterministic from ``seed``; a killed run resumes (complete shards are kept). Prints a JSON summary
 with the wall time and the number of pairs per reference type.

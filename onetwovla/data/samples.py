@@ -309,7 +309,8 @@ class TrainingSampler:
         self.sources = list(sources)
         shapes = {s.images.shape[1:] for s in self.sources}
         if len(shapes) != 1:
-            raise ValueError(f"sources disagree on image shape (C, H, W, 3): {sorted(shapes)}")
+            per = {s.name: tuple(s.images.shape[1:]) for s in self.sources}
+            raise ValueError(f"sources disagree on image shape (C, H, W, 3): {per}")
         robot = [s for s in self.sources if s.proprio is not None]
         for attr in ("proprio", "action"):
             dims = {getattr(s, attr).shape[1:] for s in robot}
@@ -318,7 +319,8 @@ class TrainingSampler:
         obj_srcs = [s for s in self.sources if s.objects is not None]
         obj_dims = {s.objects.shape[2] for s in obj_srcs}
         if len(obj_dims) > 1:
-            raise ValueError(f"sources disagree on the object-row width: {sorted(obj_dims)}")
+            per = {s.name: int(s.objects.shape[2]) for s in obj_srcs}
+            raise ValueError(f"sources disagree on the object-row width: {per}")
         self.object_dim = obj_dims.pop() if obj_dims else 0
         self.max_objects = cfg.max_objects or max((s.objects.shape[1] for s in obj_srcs), default=0)
         self.proprio_dim = robot[0].proprio.shape[1] if robot else 0

@@ -640,6 +640,8 @@ class TabletopEnv(gym.Env):
         cam_r = self.data.cam_xmat[self._base_cam].reshape(3, 3)
         tan_y = float(np.tan(np.deg2rad(self.model.cam_fovy[self._base_cam]) / 2.0))
         objs = [self.objects[key] for key in self.row_keys]
+        if not objs:
+            return np.zeros(0, bool)
         local, valid = self._vis_table(objs)  # (N, P, 3), (N, P)
         pos = np.stack([o.pos for o in objs])
         rot = np.stack([o.rot for o in objs])

@@ -53,6 +53,9 @@ class TrainConfig:
     """Size the run to this wall time: after ``calibration_steps`` steps the step count (and the
     cosine schedule) is set from the measured speed on this machine, at most ``steps``."""
     calibration_steps: int = 20
+    recalibrate_every: int = 200
+    """With a time budget, the step count is re-estimated every this many steps from the speed
+    since the previous estimate, until three quarters of the budget have passed."""
     logger: str = "csv"
     """``csv`` (default), ``tensorboard``, ``wandb`` (needs the package) or ``none``."""
 
@@ -61,6 +64,11 @@ class TrainConfig:
             raise ValueError(f"steps ({self.steps}) and batch_size ({self.batch_size}) must be >= 1")
         if self.log_every < 1:
             raise ValueError(f"log_every must be >= 1, got {self.log_every}")
+        if self.calibration_steps < 1 or self.recalibrate_every < 1:
+            raise ValueError(
+                f"calibration_steps ({self.calibration_steps}) and recalibrate_every "
+                f"({self.recalibrate_every}) must be >= 1"
+            )
         if self.checkpoint_every < 1 or self.checkpoint_every % self.log_every:
             raise ValueError(
                 f"checkpoint_every ({self.checkpoint_every}) must be a positive multiple of log_every "

@@ -63,6 +63,26 @@ def corpus(annotations: Iterable[EpisodeAnnotation]) -> list[str]:
     return out
 
 
+def vision_language_source(method: Mapping) -> FrameSource | None:
+    """The synthetic vision-language shard set named by ``method.vl.data`` (OneTwoVLA-VL, paper
+    Sec. 3.3) as a second sampler source, read directly (no merge into the robot dataset);
+    ``method.vl.limit`` keeps its first samples. None when the method names no such data."""
+    vl = method.get("vl") or {}
+    path = vl.get("data")
+    if not path:
+        return None
+    from onetwovla.vl.generator import VLDataset
+
+    root = Path(path)
+    if not (root / "meta.json").exists():
+        raise FileNotFoundError(
+            f"method.vl.data {root} holds no vision-language data set (no meta.json): make it with "
+            f"onetwovla-synth-vl root={root}"
+        )
+    limit = vl.get("limit")
+    return VLDataset(root).source(limit=None if limit is None else int(limit))
+
+
 def build_tokenizer(kind: str, texts: list[str], vocab_size: int) -> OneTwoTokenizer:
     """``phrase`` (merges across words, see :mod:`onetwovla.train.phrase_tokenizer`) or ``word``
     (``OneTwoTokenizer.build``)."""
@@ -205,29 +225,21 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
 
     src = FrameSource.from_dataset(data_dir)
     train_src, val_src = split_source(src, float(cfg.get("val_fraction", 0.1)), seed=tcfg.seed)
+    vl_src = vision_language_source(method)
     tok_dir = run_dir / "tokenizer"
     if (tok_dir / "tokenizer.json").exists() or (tok_dir / "onetwovla_tokenizer.json").exists():
         tok = OneTwoTokenizer.load(tok_dir)
     else:
-        tok = build_tokenizer(
-            cfg.get("tokenizer", "phrase"), corpus(src.annotations), int(cfg.get("vocab_size", 1024))
-        )
+        anns = [*src.annotations, *(vl_src.annotations if vl_src is not None else ())]
+        tok = build_tokenizer(cfg.get("tokenizer", "phrase"), corpus(anns), int(cfg.get("vocab_size", 1024)))
         tok.save(tok_dir)
     scfg = _sample_config(cfg, method["prefix_mode"], tcfg.seed)
-    sampler = TrainingSampler([train_src], tok, scfg)
-    val = (
-        TrainingSampler(
-            [val_src],
-            tok,
-            replace(scfg, seed=tcfg.seed + 1),
-        )
-        if val_src is not None
-        else None
-    )
-    if val is not None and val.max_objects != sampler.max_objects:
-        val = TrainingSampler(
-            [val_src], tok, replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects)
-        )
+    sampler = TrainingSampler([train_src] if vl_src is None else [train_src, vl_src], tok, scfg)
+    # validation: held-out robot episodes (a separate vision-language source has no held-out part)
+    val_cfg = replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects)
+    if vl_src is not None:
+        val_cfg = replace(val_cfg, vl_ratio=0.0)
+    val = TrainingSampler([val_src], tok, val_cfg) if val_src is not None else None
 
     mcfg = model_config(
         cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, cfg.get("model", {}).get("overrides")

@@ -205,7 +205,7 @@ class Trainer:
         last_val: dict[str, float] = {}
         self.model.train()
         stopped_early = False
-        t_cal = None
+        t_cal, s_cal = None, 1
         while self.step < self.total_steps:
             batch = self.sampler.sample(cfg.batch_size).to(cfg.device)
             losses = self.loss_module(batch)
@@ -231,21 +231,28 @@ class Trainer:
             self.step += 1
             if cfg.time_budget_s is not None and start == 0:
                 if self.step == 1:
-                    t_cal = time.perf_counter()  # leave the first (warm-up) step out of the measurement
-                elif self.step == 1 + cfg.calibration_steps:
-                    rate = (time.perf_counter() - t_cal) / cfg.calibration_steps
-                    budget = cfg.time_budget_s - (time.perf_counter() - t0)
-                    # keep ~3% for validation and checkpoints
-                    self._set_total(self.step + int(0.97 * budget / rate))
-                    log.info(
-                        "measured %.3f s/step: training %d steps to fit %.0f s",
-                        rate,
-                        self.total_steps,
-                        cfg.time_budget_s,
-                    )
-                    if bar is not None:
-                        bar.total = self.total_steps
-                        bar.refresh()
+                    # leave the first (warm-up) step out of the measurement
+                    t_cal, s_cal = time.perf_counter(), 1
+                elif self.step - s_cal == (cfg.calibration_steps if s_cal == 1 else cfg.recalibrate_every):
+                    # size the run from the speed over the last window: a first estimate taken while
+                    # the machine was busy would otherwise fix a run far shorter (or longer) than its
+                    # budget; the schedule's tail (last quarter of the budget) is left alone
+                    now = time.perf_counter()
+                    rate = (now - t_cal) / (self.step - s_cal)
+                    elapsed = now - t0
+                    if s_cal == 1 or elapsed < 0.75 * cfg.time_budget_s:
+                        # keep ~3% for validation and checkpoints
+                        self._set_total(self.step + int(0.97 * (cfg.time_budget_s - elapsed) / rate))
+                        log.info(
+                            "measured %.3f s/step: training %d steps to fit %.0f s",
+                            rate,
+                            self.total_steps,
+                            cfg.time_budget_s,
+                        )
+                        if bar is not None:
+                            bar.total = self.total_steps
+                            bar.refresh()
+                    t_cal, s_cal = now, self.step
 
             acc["loss"] = acc.get("loss", 0.0) + float(loss.detach())
             acc["grad_norm"] = acc.get("grad_norm", 0.0) + float(gnorm)

@@ -144,3 +144,33 @@ def test_task_supervision_overrides_reach_the_sampler():
     h = _sample_config(compose(["task=hotpot", "method=flat"]), "instruction", 0)
     assert g.supervision.grounding_pred_reasoning == 0.5 and g.supervision.prefix_mode == "reasoning"
     assert h.supervision.grounding_pred_reasoning == 0.0 and h.supervision.prefix_mode == "instruction"
+
+
+@pytest.mark.slow
+def test_onetwovla_vl_reads_the_synthetic_shards_directly(hotpot_dataset, tmp_path, monkeypatch):
+    """OneTwoVLA-VL co-trains on the robot dataset plus the synthetic shard set as a second sampler
+    source (no merged LeRobot folder); a missing shard set is an error naming the option."""
+    import onetwovla.train.recipe as recipe
+    from onetwovla.vl.generator import VLConfig, write_vl_dataset
+
+    torch.set_num_threads(1)
+    vl = tmp_path / "vl"
+    write_vl_dataset(vl, VLConfig(num_samples=6, seed=0, shard_size=3))  # 64 px, 12 rows: as the robot data
+    seen = []
+
+    class Recording(recipe.TrainingSampler):
+        def __init__(self, sources, *a, **kw):
+            seen.append([(s.name, len(s), int(s.vision_language.sum())) for s in sources])
+            super().__init__(sources, *a, **kw)
+
+    monkeypatch.setattr(recipe, "TrainingSampler", Recording)
+    args = ["method=onetwovla_vl", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY]
+    cfg = compose([*args, f"method.vl.data={vl}", "method.vl.limit=5"])
+    assert cfg["sample"]["vl_ratio"] == 0.25
+    res = train_from_recipe(cfg)
+    assert res.step == 2
+    train_sources = seen[0]
+    assert len(train_sources) == 2 and train_sources[1] == ("vision_language", 5, 5)
+    assert train_sources[0][2] == 0  # the robot dataset holds no vision-language episodes
+    with pytest.raises(FileNotFoundError, match="method.vl.data .*missing"):
+        train_from_recipe(compose([*args, f"method.vl.data={tmp_path / 'missing'}", f"root={tmp_path}/b"]))

@@ -89,9 +89,44 @@ def test_time_budget_sizes_the_run_and_the_schedule(tmp_path):
             return sampler.sample(b)
 
     cfg = _cfg(steps=10_000, time_budget_s=0.6, calibration_steps=5, checkpoint_every=1000, log_every=5)
-    res = Trainer(model, loss, Slow(), tmp_path, cfg).fit()
+    trainer = Trainer(model, loss, Slow(), tmp_path, cfg)
+    res = trainer.fit()
     assert 20 <= res.step <= 80  # ~0.6 s / ~0.011 s per step, far below the 10k cap
     summary = json.loads((tmp_path / "train_summary.json").read_text())
     assert summary["target_steps"] == res.step and not summary["stopped_early"]
     lrs = [v for _, v in read_csv_scalar(tmp_path, "train/lr")]
-    assert lrs[-1] == pytest.approx(1e-3, rel=0.2)  # the cosine reached its floor (0.1 x peak)
+    assert lrs[0] > lrs[-1]
+    # the cosine, sized to the measured run, reached its floor (0.1 x peak) at the last step
+    assert trainer.scheduler.get_last_lr()[0] == pytest.approx(1e-3, rel=0.01)
+
+
+def test_time_budget_is_re_estimated_when_the_machine_speeds_up(tmp_path):
+    """A first speed estimate taken while the machine was busy (slow steps) would size the run far
+    below its budget; re-estimating from the recent speed fills the budget."""
+    import time as _time
+
+    torch.set_num_threads(1)
+    model, loss, sampler, _ = make_toy()
+    calls = []
+
+    class BusyThenQuiet:
+        def sample(self, b):
+            calls.append(None)
+            _time.sleep(0.04 if len(calls) <= 12 else 0.004)
+            return sampler.sample(b)
+
+    budget = 1.5
+    kw = dict(steps=100_000, time_budget_s=budget, calibration_steps=5, checkpoint_every=1000, log_every=5)
+    cfg_once = _cfg(**kw, recalibrate_every=100_000)
+    once = Trainer(model, loss, BusyThenQuiet(), tmp_path / "once", cfg_once).fit()
+    calls.clear()
+    model, loss, sampler, _ = make_toy()
+    again = Trainer(model, loss, BusyThenQuiet(), tmp_path / "again", _cfg(**kw, recalibrate_every=20)).fit()
+    s_once = json.loads((tmp_path / "once" / "train_summary.json").read_text())
+    s_again = json.loads((tmp_path / "again" / "train_summary.json").read_text())
+    assert s_once["wall_s"] < 0.6 * budget  # sized from the busy start: stops far too early
+    assert s_again["wall_s"] > 0.75 * budget and not s_again["stopped_early"]
+    assert again.step > 2 * once.step
+    assert s_again["target_steps"] == again.step
+    with pytest.raises(ValueError, match="recalibrate_every"):
+        _cfg(recalibrate_every=0)

@@ -46,6 +46,7 @@ def test_onetwovla_vl_method_composes():
     assert cfg.method.name == "onetwovla_vl" and cfg.method.prefix_mode == base.method.prefix_mode
     assert cfg.method.policy == base.method.policy and cfg.method.loss == base.method.loss
     assert cfg.sample.vl_ratio == 0.25 and cfg.method.vl.ratio == 0.25
-    assert cfg.task.dataset.endswith("grounding_open_world_vl")
+    assert cfg.task.dataset == base.task.dataset  # the robot data; the VL shards are a second source
+    assert cfg.method.vl.data.endswith("data/vl")
     assert cfg.run_dir.endswith("grounding_open_world/onetwovla_vl")
     assert "vl_ratio" not in base.sample
