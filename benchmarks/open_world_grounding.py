@@ -8,7 +8,7 @@ objects appear in neither. Both methods are the same tiny OneTwoVLA recipe; OneT
 turn (distractors from ``seen_robot``), on held-out seeds.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/open_world_grounding.py --root runs/open_world \\
-        --episodes 300 --vl-samples 4000 --steps 2400 --eval-episodes 20
+        --episodes 300 --vl-samples 4000 --train-minutes 12 --eval-episodes 20
 
 Prints two markdown tables, written with their JSON to --root: end-to-end success (the target
 lifted) and reasoning grounding (the first reasoning names the target, ``open_world_reasoning.py``).
@@ -36,8 +36,9 @@ def main() -> None:
     ap.add_argument("--grounding-fraction", type=float, default=1.0,
                     help="share of grounding images (paper: 0.375; all of them by default on a CPU)")
     ap.add_argument("--vl-ratio", type=float, default=0.3)
-    ap.add_argument("--steps", type=int, default=2400, help="optimizer steps of each method")
-    ap.add_argument("--train-minutes", type=float, default=25.0, help="wall-time cap of each training run")
+    ap.add_argument("--steps", type=int, default=50_000, help="at most this many optimizer steps per method")
+    ap.add_argument("--train-minutes", type=float, default=12.0,
+                    help="wall time of each training run (the step count is sized to it)")
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--grounding-pred-reasoning", type=float, default=0.5,
                     help="P([BOR] + reasoning) in robot grounding intervals, the same for both methods")
@@ -67,7 +68,8 @@ def main() -> None:
     if not args.skip_train:
         run_jobs(
             [[py, str(cli / "train.py"), *common, f"method={m}", *data[m],
-              f"train.steps={args.steps}", f"train.time_limit_s={budget}"]
+              f"train.steps={args.steps}", f"train.time_budget_s={budget}",
+              f"train.time_limit_s={budget * 1.1}"]
              for m in METHODS],
             [logs / f"train_{m}.log" for m in METHODS], args.parallel, "training")
 
