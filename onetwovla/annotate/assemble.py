@@ -25,7 +25,7 @@ import re
 from onetwovla.annotate.captioners import Captioner
 from onetwovla.annotate.intervals import EpisodeView
 from onetwovla.annotate.plan import PlanSpec, ReasoningPoint
-from onetwovla.data.annotation import ACTING, REASONING, EpisodeAnnotation, Interval, Question
+from onetwovla.data.annotation import REASONING, EpisodeAnnotation, Interval, Question, acting_interval
 from onetwovla.data.prompt import human_line, robot_line
 from onetwovla.data.reasoning import _INLINE_RE, ReasoningContent
 
@@ -84,7 +84,7 @@ def assemble(
     while i < len(pts):
         p = pts[i]
         if p.start > cursor:
-            intervals.append(_acting(cursor, p.start, current, ref, turns, intervals))
+            intervals.append(acting_interval(cursor, p.start, current, ref, intervals, turns))
         scene = captioner.describe(episode, _midpoint(p))
         if p.kind == "question" and i + 1 < len(pts) and pts[i + 1].kind == "answer":
             ans = pts[i + 1]
@@ -138,24 +138,7 @@ def assemble(
         current, ref, cursor = updated, (p.start, p.end), p.end
         i += 1
     if cursor < n:
-        intervals.append(_acting(cursor, n, current, ref, turns, intervals))
+        intervals.append(acting_interval(cursor, n, current, ref, intervals, turns))
     return EpisodeAnnotation(
         episode=episode.episode, num_frames=n, instruction=plan.instruction, intervals=tuple(intervals)
-    )
-
-
-def _acting(start: int, end: int, current, ref, turns, previous: list[Interval]) -> Interval:
-    last = previous[-1] if previous else None
-    outdated = outdated_ref = None
-    if last is not None and last.is_reasoning and last.reasoning is not None and last.reasoning != current:
-        outdated, outdated_ref = last.reasoning, last.reference
-    return Interval(
-        ACTING,
-        start,
-        end,
-        reasoning=current,
-        reference=ref if current is not None else None,
-        outdated=outdated,
-        outdated_reference=outdated_ref,
-        interaction=tuple(turns),
     )

@@ -29,7 +29,7 @@ import json
 import logging
 import os
 import tempfile
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -313,6 +313,35 @@ class EpisodeAnnotation:
     @classmethod
     def from_json(cls, text: str) -> EpisodeAnnotation:
         return cls.from_dict(json.loads(text))
+
+
+def acting_interval(
+    start: int,
+    end: int,
+    reasoning: ReasoningContent | None,
+    reference: Range | None,
+    previous: Sequence[Interval],
+    interaction: Sequence[str] = (),
+    grounding: tuple[GroundingAlternative, ...] = (),
+) -> Interval:
+    """The acting interval ``[start, end)`` after ``previous``: actions given ``reasoning`` (seen at
+    ``reference``); when the interval before it reasoned from something else, that reasoning is
+    the outdated one whose ``[BOR]`` is supervised early in this interval (paper appendix)."""
+    last = previous[-1] if previous else None
+    outdated = outdated_ref = None
+    if last is not None and last.is_reasoning and last.reasoning is not None and last.reasoning != reasoning:
+        outdated, outdated_ref = last.reasoning, last.reference
+    return Interval(
+        ACTING,
+        start,
+        end,
+        reasoning=reasoning,
+        reference=reference if reasoning is not None else None,
+        outdated=outdated,
+        outdated_reference=outdated_ref,
+        interaction=tuple(interaction),
+        grounding=grounding,
+    )
 
 
 _INTERVAL_FIELDS = {f.name for f in fields(Interval)}

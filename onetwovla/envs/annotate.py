@@ -18,13 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from onetwovla.data.annotation import (
-    ACTING,
     REASONING,
     EpisodeAnnotation,
     GroundingAlternative,
     Interval,
     Intervention,
     Question,
+    acting_interval,
 )
 from onetwovla.data.prompt import human_line, robot_line
 from onetwovla.data.reasoning import ReasoningContent
@@ -155,19 +155,5 @@ def annotate_points(
 
 
 def _acting(start, end, current, ref, turns, previous: list[Interval], alternatives) -> Interval:
-    last = previous[-1] if previous else None
-    outdated = outdated_ref = None
-    if last is not None and last.is_reasoning and last.reasoning is not None and last.reasoning != current:
-        outdated, outdated_ref = last.reasoning, last.reference
     grounding = tuple(GroundingAlternative(instr, alt, None) for instr, alt in alternatives)
-    return Interval(
-        ACTING,
-        start,
-        end,
-        reasoning=current,
-        reference=ref if current is not None else None,
-        outdated=outdated,
-        outdated_reference=outdated_ref,
-        interaction=tuple(turns),
-        grounding=grounding,
-    )
+    return acting_interval(start, end, current, ref, previous, turns, grounding)

@@ -167,13 +167,6 @@ def model_config(
         raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
     images = sampler.sources[0].images  # (N, C, H, W, 3)
     derived = dict(
-        vocab_size=tok.vocab_size,
-        pad_id=tok.pad_id,
-        bos_id=tok.bos_id,
-        eos_id=tok.eos_id,
-        eop_id=tok.eop_id,
-        bor_id=tok.bor_id,
-        boa_id=tok.boa_id,
         max_objects=max(1, sampler.max_objects),
         object_dim=max(3, sampler.object_dim),
         num_object_categories=NUM_CATEGORIES,
@@ -195,7 +188,7 @@ def model_config(
             v["cnn_channels"] = tuple(v["cnn_channels"])
         over["vision"] = VisionConfig(**v)
     derived.update(over)
-    return makers[size](**derived)
+    return makers[size](**derived).with_tokenizer(tok)
 
 
 def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:

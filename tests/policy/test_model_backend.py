@@ -21,18 +21,8 @@ def _backend():
         ["Instruction: Reach 1.0.", "Scene description: A goal.", "Human: Hurry up."], 300
     )
     cfg = OneTwoVLAConfig.tiny(
-        vocab_size=tok.vocab_size,
-        pad_id=tok.pad_id,
-        bos_id=tok.bos_id,
-        eos_id=tok.eos_id,
-        eop_id=tok.eop_id,
-        bor_id=tok.bor_id,
-        boa_id=tok.boa_id,
-        max_objects=K,
-        object_dim=D_OBJ,
-        action_horizon=4,
-        num_object_categories=4,
-    )
+        max_objects=K, object_dim=D_OBJ, action_horizon=4, num_object_categories=4
+    ).with_tokenizer(tok)
     torch.manual_seed(0)
     return ModelBackend(OneTwoVLA(cfg), tok, max_reasoning_tokens=6)
 
