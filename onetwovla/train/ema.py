@@ -26,10 +26,10 @@ class EMA:
 
     @torch.no_grad()
     def update(self, module: nn.Module) -> None:
-        for name, p in module.named_parameters():
-            s = self.shadow.get(name)
-            if s is not None:
-                s.lerp_(p.detach(), 1.0 - self.decay)
+        pairs = [(self.shadow[n], p.detach()) for n, p in module.named_parameters() if n in self.shadow]
+        if pairs:  # one multi-tensor lerp instead of one kernel per parameter
+            shadow, params = zip(*pairs)
+            torch._foreach_lerp_(list(shadow), list(params), 1.0 - self.decay)
 
     @contextlib.contextmanager
     def swapped_in(self, module: nn.Module) -> Iterator[nn.Module]:
