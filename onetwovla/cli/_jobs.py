@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 
@@ -44,3 +45,55 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
                 tail = "".join(lg.read_text().splitlines(keepends=True)[-30:])
                 raise SystemExit(f"{what} failed ({' '.join(cmd[2:])}), log {lg}:\n{tail}")
     return time.perf_counter() - t0
+
+
+def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
+    """``onetwovla-collect`` for a task recipe (its ``collect`` options: seed, failures, ...)."""
+    opts = (f"{k}={v}" for k, v in task["collect"].items() if k != "episodes")
+    return [
+        sys.executable,
+        "-m",
+        "onetwovla.cli.collect",
+        f"task={task['name']}",
+        f"episodes={episodes}",
+        f"root={task['dataset']}",
+        *opts,
+        f"workers={workers}",
+    ]
+
+
+def train_cmd(
+    task_id: str, method: str, root: Path, model_size: str, budget_s: float, overrides: Sequence[str] = ()
+) -> list[str]:
+    """``onetwovla-train`` with one thread, sized to ``budget_s`` of wall time (stopped at 1.1x)."""
+    return [
+        sys.executable,
+        "-m",
+        "onetwovla.cli.train",
+        f"task={task_id}",
+        f"method={method}",
+        f"root={root}",
+        "threads=1",
+        f"model.size={model_size}",
+        f"train.time_budget_s={budget_s}",
+        f"train.time_limit_s={budget_s * 1.1}",
+        *overrides,
+    ]
+
+
+def eval_cmd(
+    task_id: str, method: str, root: Path, episodes: int, videos: int, overrides: Sequence[str] = ()
+) -> list[str]:
+    """``onetwovla-eval`` with one thread on ``episodes`` held-out episodes."""
+    return [
+        sys.executable,
+        "-m",
+        "onetwovla.cli.evaluate",
+        f"task={task_id}",
+        f"method={method}",
+        f"root={root}",
+        "threads=1",
+        f"eval.episodes={episodes}",
+        f"eval.videos={videos}",
+        *overrides,
+    ]

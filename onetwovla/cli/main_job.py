@@ -19,14 +19,13 @@ from __future__ import annotations
 import json
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import run_jobs
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +38,6 @@ def _main(cfg: DictConfig) -> None:
     t_start = time.perf_counter()
     root = Path(cfg.root)
     task = cfg.task
-    py = sys.executable
-    common = [f"root={root}", f"task={task.id}"]
     timings = {}
     print(
         f"onetwovla-main: task {task.name} ({task.id}), methods {list(cfg.methods)}, root {root}\n"
@@ -52,38 +49,16 @@ def _main(cfg: DictConfig) -> None:
     )
 
     # 1. demonstrations
-    c = task.collect
     dataset = Path(task.dataset)
-    collect_cmd = [
-        py,
-        "-m",
-        "onetwovla.cli.collect",
-        f"task={task.name}",
-        f"episodes={cfg.collect.episodes}",
-        f"root={dataset}",
-        *(f"{k}={v}" for k, v in c.items() if k != "episodes"),  # seed, failures, interaction, ...
-        f"workers={cfg.collect.workers}",
-    ]
+    collect = collect_cmd(task, cfg.collect.episodes, cfg.collect.workers)
     print(f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}", flush=True)
-    timings["collect_s"] = run_jobs([collect_cmd], [root / "logs" / "collect.log"], 1, "collection")
+    timings["collect_s"] = run_jobs([collect], [root / "logs" / "collect.log"], 1, "collection")
     print(f"      done in {timings['collect_s']:.0f} s", flush=True)
 
     # 2. training, one process per method
     budget = float(cfg.train_minutes) * 60
     train_cmds = [
-        [
-            py,
-            "-m",
-            "onetwovla.cli.train",
-            *common,
-            f"method={m}",
-            "threads=1",
-            f"model.size={cfg.model_size}",
-            f"train.time_budget_s={budget}",
-            f"train.time_limit_s={budget * 1.1}",
-            *cfg.train_overrides,
-        ]
-        for m in cfg.methods
+        train_cmd(task.id, m, root, cfg.model_size, budget, cfg.train_overrides) for m in cfg.methods
     ]
     print(
         f"[2/3] training {', '.join(cfg.methods)} ({cfg.train_minutes} min each); logs in {root / 'logs'}",
@@ -108,19 +83,9 @@ def _main(cfg: DictConfig) -> None:
 
     # 3. evaluation on held-out seeds
     ev = cfg.eval
+    extra = list(cfg.eval_overrides)
     eval_cmds = [
-        [
-            py,
-            "-m",
-            "onetwovla.cli.evaluate",
-            *common,
-            f"method={m}",
-            "threads=1",
-            f"eval.episodes={ev.episodes}",
-            f"eval.videos={ev.videos}",
-            f"eval.num_envs={ev.num_envs}",
-            *cfg.eval_overrides,
-        ]
+        eval_cmd(task.id, m, root, ev.episodes, ev.videos, [f"eval.num_envs={ev.num_envs}", *extra])
         for m in cfg.methods
     ]
     print(f"[3/3] evaluating on {ev.episodes} held-out episodes each", flush=True)

@@ -14,14 +14,13 @@ from __future__ import annotations
 import json
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import run_jobs
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd
 
 LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
 TARGETS = {
@@ -91,7 +90,6 @@ def _main(cfg: DictConfig) -> None:
 
     t0 = time.perf_counter()
     root = Path(cfg.root)
-    py = sys.executable
     logs = root / "logs"
     methods = list(cfg.methods)
     tasks = {t: _task_cfg(t, root) for t in cfg.tasks}
@@ -99,19 +97,8 @@ def _main(cfg: DictConfig) -> None:
 
     cmds, lgs = [], []
     for tid, t in tasks.items():
-        c = t["collect"]
-        cmds.append(
-            [
-                py,
-                "-m",
-                "onetwovla.cli.collect",
-                f"task={t['name']}",
-                f"episodes={c['episodes'] if cfg.collect_episodes is None else cfg.collect_episodes}",
-                f"root={t['dataset']}",
-                *(f"{k}={v}" for k, v in c.items() if k != "episodes"),  # seed, failures, ...
-                f"workers={cfg.collect_workers}",
-            ]
-        )
+        n = t["collect"]["episodes"] if cfg.collect_episodes is None else cfg.collect_episodes
+        cmds.append(collect_cmd(t, n, cfg.collect_workers))
         lgs.append(logs / f"collect_{tid}.log")
     print(f"collecting {len(cmds)} datasets under {root / 'data'}", flush=True)
     timings["collect_s"] = run_jobs(cmds, lgs, 1, "collection")
@@ -123,21 +110,7 @@ def _main(cfg: DictConfig) -> None:
         for m in order:
             if (root / tid / m / "train_summary.json").is_file():
                 continue
-            cmds.append(
-                [
-                    py,
-                    "-m",
-                    "onetwovla.cli.train",
-                    f"task={tid}",
-                    f"method={m}",
-                    f"root={root}",
-                    "threads=1",
-                    f"model.size={cfg.model_size}",
-                    f"train.time_budget_s={budget}",
-                    f"train.time_limit_s={budget * 1.1}",
-                    *cfg.train_overrides,
-                ]
-            )
+            cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, cfg.train_overrides))
             lgs.append(logs / f"train_{tid}_{m}.log")
     print(
         f"training {len(cmds)} runs ({cfg.train_minutes} min each, {cfg.max_parallel} at a time)", flush=True
@@ -149,19 +122,7 @@ def _main(cfg: DictConfig) -> None:
         for m in methods:
             if _evaluated(root / tid / m, int(cfg.eval_episodes)):
                 continue
-            cmds.append(
-                [
-                    py,
-                    "-m",
-                    "onetwovla.cli.evaluate",
-                    f"task={tid}",
-                    f"method={m}",
-                    f"root={root}",
-                    "threads=1",
-                    f"eval.episodes={cfg.eval_episodes}",
-                    f"eval.videos={cfg.eval_videos}",
-                ]
-            )
+            cmds.append(eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos)))
             lgs.append(logs / f"eval_{tid}_{m}.log")
     print(f"evaluating {len(cmds)} (task, method) pairs on {cfg.eval_episodes} held-out episodes", flush=True)
     timings["eval_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "evaluation")

@@ -21,3 +21,35 @@ def test_entry_point_composes_its_recipe(module, args, tmp_path):
     )
     assert res.returncode == 0, res.stderr[-2000:]
     assert "task:" in res.stdout and "id:" in res.stdout
+
+
+def test_job_commands_compose_in_their_clis(tmp_path):
+    """The collect / train / eval command lines that the main job and the reproduction build are
+    valid overrides of those CLIs' recipes and carry the task's collection options and the budget."""
+    import yaml
+
+    from onetwovla.cli._jobs import collect_cmd, eval_cmd, train_cmd
+
+    task = {
+        "name": "Hotpot",
+        "dataset": str(tmp_path / "data"),
+        "collect": {"episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0},
+    }
+    cmds = {
+        "collect": collect_cmd(task, episodes=3, workers=1),
+        "train": train_cmd("hotpot", "flat", tmp_path, "tiny", 60.0, ["train.batch_size=4"]),
+        "eval": eval_cmd("hotpot", "flat", tmp_path, episodes=2, videos=0, overrides=["eval.num_envs=1"]),
+    }
+    jobs = {}
+    for name, cmd in cmds.items():
+        res = subprocess.run(
+            [*cmd, "--cfg", "job"], capture_output=True, text=True, timeout=120, cwd=tmp_path
+        )
+        assert res.returncode == 0, (name, res.stderr[-2000:])
+        jobs[name] = yaml.safe_load(res.stdout)
+    c, t, e = jobs["collect"], jobs["train"], jobs["eval"]
+    assert (c["task"], c["episodes"], c["seed"], c["failures"], c["workers"]) == ("Hotpot", 3, 7, 0.5, 1)
+    assert c["root"] == task["dataset"]
+    assert t["method"]["name"] == "flat" and t["threads"] == 1 and t["train"]["batch_size"] == 4
+    assert t["train"]["time_budget_s"] == 60.0 and t["train"]["time_limit_s"] == 66.0
+    assert e["eval"]["episodes"] == 2 and e["eval"]["num_envs"] == 1 and e["root"] == str(tmp_path)
