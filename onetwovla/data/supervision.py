@@ -106,6 +106,11 @@ class SupervisionConfig:
     """P(replace the proprio history by the current state): the robot stands still while reasoning."""
     freeze_final: bool = True
     """Freeze the action chunk in the final interval so that the robot learns to stop."""
+    reasoning_dropout: float = 0.0
+    """OneTwoVLA only: P(a robot sample is drawn as a flat one instead: instruction prefix,
+    reference = current frame, actions supervised, no decision). Condition dropout as in
+    classifier-free guidance; makes the action expert read the observation rather than lean on
+    the reasoning text alone. 0 = the authors' rules."""
 
     def __post_init__(self) -> None:
         if self.prefix_mode not in PREFIX_MODES:
@@ -118,6 +123,7 @@ class SupervisionConfig:
             "outdated_end",
             "grounding_pred_reasoning",
             "drop_state_history",
+            "reasoning_dropout",
         ):
             _check_prob(name, getattr(self, name))
         for name, n in (("question_probs", 4), ("intervention_probs", 3)):
@@ -216,6 +222,8 @@ def sample_spec(
             has_state=False,
         )
     if cfg.prefix_mode == "instruction":
+        return _flat_spec(ctx, cfg, rng)
+    if cfg.prefix_mode == "reasoning" and cfg.reasoning_dropout > 0 and rng.random() < cfg.reasoning_dropout:
         return _flat_spec(ctx, cfg, rng)
     if cfg.prefix_mode == "next_step":
         return _next_step_spec(ctx, cfg, rng)

@@ -171,6 +171,22 @@ def test_baseline_modes():
     assert {x.instruction for x in g} == {a.instruction for a in GR.intervals[1].grounding}
 
 
+def test_reasoning_dropout_draws_flat_samples_from_robot_data_only():
+    n = 400
+    for frame in (2, 10, 22, 70):  # first reasoning, acting, later reasoning, final interval
+        specs = draw(LH, frame, n=n, reasoning_dropout=0.25)
+        flat = [s for s in specs if s.case == Case.FLAT]
+        _check_freq(len(flat), n, 0.25, f"frame {frame}")
+        for s in flat:  # exactly what the flat baseline is taught at this frame
+            assert s.context is None and s.decision == keys.IGNORE and s.supervise_actions
+            assert s.prefix_text() == "Instruction: " + LH.instruction and s.reference_frame == frame
+    assert all(s.case == Case.FLAT for s in draw(LH, 30, n=50, reasoning_dropout=1.0))
+    assert not any(s.case == Case.FLAT for s in draw(LH, 30, n=200))  # off by default
+    assert all(s.case == Case.VISION_LANGUAGE for s in draw(VL, 1, n=20, reasoning_dropout=1.0))
+    with pytest.raises(ValueError, match="reasoning_dropout"):
+        SupervisionConfig(reasoning_dropout=1.5)
+
+
 def test_text_key_determines_text():
     seen = {}
     for ann in (LH, QA, IV, GR, VL):
