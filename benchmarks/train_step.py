@@ -1,0 +1,103 @@
+"""Time of one training step of the tiny model, with the trainer's optimizer and EMA update against
+their per-tensor forms (``torch.optim.AdamW`` default loop, one ``lerp_`` per parameter).
+
+A step is what ``onetwovla.train.Trainer`` does per batch: loss forward, backward, gradient
+clipping, AdamW step, EMA update. The batches come from Hotpot expert episodes (collected into a
+temporary folder unless ``--dataset`` names a collected one) with the training recipe's tokenizer,
+so sequence lengths are the main job's. Both variants train identical copies of the model on the
+same batches, round-robin, so the ratio is paired per round.
+
+    MUJOCO_GL=egl python benchmarks/train_step.py [--method onetwovla|flat] [--batch-size 16] [--dataset DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from bench_common import fmt_ms, fmt_ratio, header_lines, md_table, time_rounds
+
+from onetwovla.data.samples import FrameSource, SampleConfig, TrainingSampler
+from onetwovla.data.supervision import SupervisionConfig
+from onetwovla.modules import OneTwoVLA, OneTwoVLALoss
+from onetwovla.train.ema import EMA
+from onetwovla.train.recipe import build_tokenizer, corpus, model_config
+from onetwovla.train.trainer import total_loss
+
+
+class _PerParamEMA(EMA):
+    """The EMA update one parameter at a time (the trainer's update before the multi-tensor form)."""
+
+    @torch.no_grad()
+    def update(self, module: torch.nn.Module) -> None:
+        for name, p in module.named_parameters():
+            if name in self.shadow:
+                self.shadow[name].lerp_(p.detach(), 1.0 - self.decay)
+
+
+def step_fn(model, batches, fused: bool):
+    loss = OneTwoVLALoss(model)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused else {}))
+    ema = EMA(model, 0.99) if fused else _PerParamEMA(model, 0.99)
+    it = iter(range(10**9))
+
+    def run():
+        b = batches[next(it) % len(batches)]
+        total_loss(loss(b)).backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        ema.update(model)
+
+    return run
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--method", choices=("onetwovla", "flat"), default="onetwovla")
+    p.add_argument("--batch-size", type=int, default=16, help="the main job's batch")
+    p.add_argument("--repeats", type=int, default=40)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--dataset", default=None, help="a collected dataset (default: 20 Hotpot episodes)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    tmp = None
+    if args.dataset is None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from onetwovla.cli.collect import CollectConfig, collect
+
+        tmp = tempfile.TemporaryDirectory(prefix="onetwovla-bench-")
+        args.dataset = str(Path(tmp.name) / "hotpot")
+        collect(CollectConfig(task="Hotpot", episodes=20, root=args.dataset, seed=0))
+    robot = FrameSource.from_dataset(args.dataset)
+    tok = build_tokenizer("phrase", corpus(robot.annotations), 1024)
+    mode = "reasoning" if args.method == "onetwovla" else "instruction"
+    scfg = SampleConfig(seed=0, supervision=SupervisionConfig(prefix_mode=mode))
+    sampler = TrainingSampler([robot], tok, scfg)
+    batches = [sampler.sample(args.batch_size) for _ in range(8)]
+    base = OneTwoVLA(model_config("tiny", tok, sampler, scfg))
+    base.set_normalization(sampler.stats())
+    fns = {
+        "per-tensor AdamW, per-parameter EMA": step_fn(copy.deepcopy(base), batches, fused=False),
+        "fused AdamW, multi-tensor EMA (trainer)": step_fn(copy.deepcopy(base), batches, fused=True),
+    }
+    times = time_rounds(fns, args.repeats, warmup=3)
+    old, new = times.values()
+    lines = header_lines(f"training step, tiny {args.method}, batch {args.batch_size}, {args.dataset}")
+    rows = [[k, fmt_ms(v)] for k, v in times.items()]
+    rows.append(["ratio trainer / per-tensor", fmt_ratio(new, old)])
+    lines += ["", *md_table(["variant", "ms per step, median (IQR)"], rows)]
+    print("\n".join(lines))
+    if tmp is not None:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    main()
