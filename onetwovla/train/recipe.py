@@ -192,9 +192,13 @@ def model_config(
 
 
 def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:
+    """The sampler options of a recipe. Supervision rules come from the method file, then the task
+    file, then ``sample.supervision`` (the command line's ``+sample.supervision.<rule>=``): later wins."""
     s = dict(cfg.get("sample", {}))
-    sup = dict(s.pop("supervision", {}) or {})
-    sup.update(cfg.get("task", {}).get("supervision", {}) or {})  # task-specific supervision rules
+    sup: dict = {}
+    for part in (cfg.get("method", {}).get("supervision"), cfg.get("task", {}).get("supervision")):
+        sup.update(part or {})
+    sup.update(s.pop("supervision", {}) or {})
     sup["prefix_mode"] = prefix_mode
     if "state_offsets" in s:
         s["state_offsets"] = tuple(s["state_offsets"])

@@ -144,6 +144,14 @@ def test_task_supervision_overrides_reach_the_sampler():
     h = _sample_config(compose(["task=hotpot", "method=flat"]), "instruction", 0)
     assert g.supervision.grounding_pred_reasoning == 0.5 and g.supervision.prefix_mode == "reasoning"
     assert h.supervision.grounding_pred_reasoning == 0.0 and h.supervision.prefix_mode == "instruction"
+    # the command line beats the task file, the task file beats the method file
+    c = compose(["task=grounding_single", "+sample.supervision.grounding_pred_reasoning=0.2"])
+    c = _sample_config(c, "reasoning", 0)
+    assert c.supervision.grounding_pred_reasoning == 0.2
+    m = compose(["task=grounding_single", "+method.supervision.grounding_pred_reasoning=0.9",
+                 "+method.supervision.reasoning_dropout=0.3"])
+    m = _sample_config(m, "reasoning", 0)
+    assert m.supervision.grounding_pred_reasoning == 0.5 and m.supervision.reasoning_dropout == 0.3
 
 
 @pytest.mark.slow
