@@ -62,38 +62,27 @@ def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
     ]
 
 
+def _method_cmd(module: str, task_id: str, method: str, root: Path, *options: str) -> list[str]:
+    """A package CLI for one (task, method) under ``root``, with one torch thread."""
+    return [sys.executable, "-m", module, f"task={task_id}", f"method={method}", f"root={root}", "threads=1",
+            *options]
+
+
 def train_cmd(
     task_id: str, method: str, root: Path, model_size: str, budget_s: float, overrides: Sequence[str] = ()
 ) -> list[str]:
-    """``onetwovla-train`` with one thread, sized to ``budget_s`` of wall time (stopped at 1.1x)."""
-    return [
-        sys.executable,
-        "-m",
-        "onetwovla.cli.train",
-        f"task={task_id}",
-        f"method={method}",
-        f"root={root}",
-        "threads=1",
-        f"model.size={model_size}",
-        f"train.time_budget_s={budget_s}",
-        f"train.time_limit_s={budget_s * 1.1}",
-        *overrides,
-    ]
+    """``onetwovla-train`` sized to ``budget_s`` of wall time (stopped at 1.1x)."""
+    return _method_cmd(
+        "onetwovla.cli.train", task_id, method, root, f"model.size={model_size}",
+        f"train.time_budget_s={budget_s}", f"train.time_limit_s={budget_s * 1.1}", *overrides,
+    )
 
 
 def eval_cmd(
     task_id: str, method: str, root: Path, episodes: int, videos: int, overrides: Sequence[str] = ()
 ) -> list[str]:
-    """``onetwovla-eval`` with one thread on ``episodes`` held-out episodes."""
-    return [
-        sys.executable,
-        "-m",
-        "onetwovla.cli.evaluate",
-        f"task={task_id}",
-        f"method={method}",
-        f"root={root}",
-        "threads=1",
-        f"eval.episodes={episodes}",
-        f"eval.videos={videos}",
-        *overrides,
-    ]
+    """``onetwovla-eval`` on ``episodes`` held-out episodes."""
+    return _method_cmd(
+        "onetwovla.cli.evaluate", task_id, method, root, f"eval.episodes={episodes}",
+        f"eval.videos={videos}", *overrides,
+    )
