@@ -49,7 +49,14 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
 
 def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
     """``onetwovla-collect`` for a task recipe (its ``collect`` options: seed, failures, ...)."""
-    opts = (f"{k}={v}" for k, v in task["collect"].items() if k != "episodes")
+    opts = []
+    for k, v in task["collect"].items():
+        if k == "episodes":
+            continue
+        if isinstance(v, Mapping):  # env constructor kwargs: one override per key
+            opts += [f"+{k}.{kk}={vv}" for kk, vv in v.items()]
+        else:
+            opts.append(f"{k}={v}")
     return [
         sys.executable,
         "-m",

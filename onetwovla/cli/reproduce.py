@@ -1,7 +1,7 @@
 """Reproduce the capability table (paper Sec. 4) in simulation: every task x OneTwoVLA / flat / dual-system.
 
-    python -m onetwovla.cli.reproduce
-    python -m onetwovla.cli.reproduce tasks=[hotpot,grounding_single] train_minutes=30
+    onetwovla-reproduce
+    onetwovla-reproduce tasks=[hotpot,grounding_single] train_minutes=30
 
 For each task recipe: collect its demonstrations, train every method (the dual-system's System
 One with the next-step prefix; its System Two is the task's OneTwoVLA model), evaluate all on

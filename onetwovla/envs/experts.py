@@ -158,7 +158,12 @@ class HotpotExpert(ScriptedExpert):
     def dip(self, key: str) -> Iterator[np.ndarray]:
         env = self.env
         o = env.objects[key]
-        yield from self.approach_and_grasp(self.jitter(o.grasp_point()), yaw=0.0)
+        for _attempt in range(3):  # a missed grasp: open, retract, aim again at where it lies now
+            yield from self.approach_and_grasp(self.jitter(o.grasp_point()), yaw=0.0)
+            if env.held is o:
+                break
+            yield from self.grip(MAX_WIDTH, n=2)
+            yield from self.move(env.ee_pos + np.array([0, 0, 0.06]), tol=0.01)  # retract
         s = env.objects["strainer"]
         drop = self.jitter(s.pos + np.array([0.0, 0.0, 0.11]), 0.008)
         yield from self.place_at(drop)

@@ -1,6 +1,6 @@
 # Reproduction of the paper's capability table in simulation (long, not run in CI):
-#   python -m onetwovla.cli.reproduce                      # CPU, object tokens
-#   python -m onetwovla.cli.reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
+#   onetwovla-reproduce                      # CPU, object tokens
+#   onetwovla-reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
 # OneTwoVLA vs flat vs dual-system on long-horizon planning (Hotpot, Cocktail, TomatoEgg), error
 # recovery (Hotpot misaligned grasp, TomatoEgg slip), interaction (Hotpot, Cocktail) and Single-Env
 # grounding. Paper targets (real robot): long-horizon avg >= 85% and 25 points above flat; >= 80% of

@@ -9,10 +9,12 @@ from onetwovla.data.reasoning import ReasoningContent
 from onetwovla.envs.annotate import annotate
 from onetwovla.envs.experts import PAUSE
 from onetwovla.envs.rollout import run_expert
+from onetwovla.envs.tasks.hotpot import NAMES
 
 CASES = [
     ("Hotpot", {}),
     ("Hotpot", {"misalign_prob": 1.0}),
+    ("Hotpot", {"food_miss_prob": 1.0}),
     ("Hotpot", {"interaction": True}),
     ("Cocktail", {"ask": True}),
     ("Cocktail", {"interruption": True}),
@@ -56,6 +58,19 @@ def test_reasoning_after_each_subtask_and_at_the_failure():
     assert "plate" in first.scene and "pot" in first.scene
     for iv in a.reasoning_intervals[:-1]:  # the robot holds still while it reasons
         assert all(abs(x) < 1e-9 for x in d.arrays["action"][iv.start : iv.end, :6].ravel())
+
+
+def test_a_missed_food_grasp_gets_a_recovery_reasoning_naming_the_food():
+    d = _demo("Hotpot", {"food_miss_prob": 1.0})
+    a = annotate(d)
+    fails = [e for e in d.events if e["type"] == "failure"]
+    assert fails and {e["what"] for e in fails} == {"food_grasp_missed"}
+    for f in fails:
+        iv = next(iv for iv in a.reasoning_intervals if iv.start == f["frame"])
+        name = iv.updated.next_step.removeprefix("Retract, reposition to align with the ").removesuffix(
+            ", and try grasping again."
+        )
+        assert name == NAMES[f["food"]] and f"But I fail to grasp the {name}." in iv.updated.scene
 
 
 def test_question_interval_carries_question_and_answer():

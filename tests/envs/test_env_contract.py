@@ -185,6 +185,8 @@ def test_reset_is_deterministic_and_layouts_vary():
 def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="misalign_prob"):
         gym.make("onetwovla/Hotpot-v0", misalign_prob=2.0)
+    with pytest.raises(ValueError, match="food_miss_prob"):
+        gym.make("onetwovla/Hotpot-v0", food_miss_prob=-0.1)
     with pytest.raises(ValueError, match="recipe"):
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):

@@ -37,6 +37,27 @@ def test_hotpot_misaligned_strainer_is_recovered():
         assert len(grasps) == 1 and grasps[0]["frame"] > fail["frame"]  # regrasped after the miss
 
 
+def test_hotpot_missed_food_grasps_are_regrasped_where_the_food_now_lies():
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, food_miss_prob=1.0)
+    for s in range(3):
+        d = run_expert(env, seed=s)
+        assert d.success, s
+        slid = [e for e in d.events if e["type"] == "food_slid"]
+        fails = [e for e in d.events if e["type"] == "failure"]
+        assert sorted(e["what"] for e in slid) == sorted(env.unwrapped.required)  # each first grasp misses
+        assert [e["what"] for e in fails] == ["food_grasp_missed"] * len(slid)
+        assert [e["food"] for e in fails] == [e["what"] for e in slid]
+        for f in fails:  # the next grasp after each miss takes that ingredient
+            nxt = next(e for e in d.events if e["type"] == "grasped" and e["frame"] > f["frame"])
+            assert nxt["object"] == f["food"]
+
+
+def test_hotpot_food_misses_without_injection_change_nothing():
+    a = run_expert(gym.make("onetwovla/Hotpot-v0", render_cameras=False), seed=3)
+    b = run_expert(gym.make("onetwovla/Hotpot-v0", render_cameras=False, food_miss_prob=0.0), seed=3)
+    assert (a.arrays["action"] == b.arrays["action"]).all()
+
+
 def test_tomato_egg_slip_is_recovered_with_a_firm_grasp():
     env = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False, slip_prob=1.0)
     for s in range(3):

@@ -7,20 +7,21 @@ import pytest
 
 
 @pytest.mark.parametrize(
-    "module,args",
+    "module,args,expected",
     [
-        ("onetwovla.cli.main_job", []),
-        ("onetwovla.cli.train", ["task=grounding_single", "method=flat"]),
-        ("onetwovla.cli.evaluate", ["task=cocktail", "method=dual_system"]),
+        ("onetwovla.cli.main_job", [], ("task:", "id:")),
+        ("onetwovla.cli.train", ["task=grounding_single", "method=flat"], ("task:", "id: grounding_single")),
+        ("onetwovla.cli.evaluate", ["task=cocktail", "method=dual_system"], ("task:", "name: dual_system")),
+        ("onetwovla.cli.reproduce", [], ("tasks:", "methods:")),
     ],
 )
-def test_entry_point_composes_its_recipe(module, args, tmp_path):
+def test_entry_point_composes_its_recipe(module, args, expected, tmp_path):
     res = subprocess.run(
         [sys.executable, "-m", module, "--cfg", "job", *args], capture_output=True, text=True, timeout=120,
         cwd=tmp_path,  # away from the source tree: imports go through the installed package
     )
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "task:" in res.stdout and "id:" in res.stdout
+    assert all(e in res.stdout for e in expected), res.stdout[:2000]
 
 
 def test_job_commands_compose_in_their_clis(tmp_path):
@@ -33,7 +34,7 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     task = {
         "name": "Hotpot",
         "dataset": str(tmp_path / "data"),
-        "collect": {"episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0},
+        "collect": {"episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0, "env": {"food_miss_prob": 0.3}},
     }
     cmds = {
         "collect": collect_cmd(task, episodes=3, workers=1),
@@ -49,7 +50,7 @@ def test_job_commands_compose_in_their_clis(tmp_path):
         jobs[name] = yaml.safe_load(res.stdout)
     c, t, e = jobs["collect"], jobs["train"], jobs["eval"]
     assert (c["task"], c["episodes"], c["seed"], c["failures"], c["workers"]) == ("Hotpot", 3, 7, 0.5, 1)
-    assert c["root"] == task["dataset"]
+    assert c["root"] == task["dataset"] and c["env"] == {"food_miss_prob": 0.3}
     assert t["method"]["name"] == "flat" and t["threads"] == 1 and t["train"]["batch_size"] == 4
     assert t["train"]["time_budget_s"] == 60.0 and t["train"]["time_limit_s"] == 66.0
     assert e["eval"]["episodes"] == 2 and e["eval"]["num_envs"] == 1 and e["root"] == str(tmp_path)

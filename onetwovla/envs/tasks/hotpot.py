@@ -10,6 +10,10 @@ Switches:
 * ``misalign_prob``: chance per episode that the first strainer grasp is misaligned (the strainer
   drifts in the broth as the gripper comes down); the gripper closes on nothing, a ``failure``
   event fires, and the task expects a retract, reposition, regrasp;
+* ``food_miss_prob``: chance per ingredient that its first grasp misses (it slides 3.5 cm across
+  its plate as the gripper comes down, about the size of a policy's missed grasp); the same
+  ``failure`` event and a regrasp. A closed gripper that comes up empty next to an ingredient or
+  the strainer handle is a failure whether injected or not;
 * ``interaction``: the instruction is "Dip the beef for me."; while the beef cooks the human asks
   "Could you also dip another vegetable for me?", answers which one after the robot asks.
 """
@@ -38,6 +42,15 @@ COOK_STEPS = 16
 REQUEST = "Could you also dip another vegetable for me?"
 RETRY = "Retract, reposition to align with the strainer, and try grasping again."
 MISALIGNED = "But I fail to grasp the hotpot strainer due to misalignment."
+FOOD_SLIDE = 0.035  # m an injected food miss moves the ingredient
+
+
+def food_retry(key: str) -> str:
+    return f"Retract, reposition to align with the {NAMES[key]}, and try grasping again."
+
+
+def food_missed(key: str) -> str:
+    return f"But I fail to grasp the {NAMES[key]}."
 
 
 def _ring(radius, z, half_h, n, rgba, thickness=0.004) -> list[str]:
@@ -59,13 +72,20 @@ class HotpotEnv(TabletopEnv):
     default_max_steps = 400
 
     def __init__(
-        self, misalign_prob: float = 0.0, interaction: bool = False, vegetable: str | None = None, **kwargs
+        self,
+        misalign_prob: float = 0.0,
+        interaction: bool = False,
+        vegetable: str | None = None,
+        food_miss_prob: float = 0.0,
+        **kwargs,
     ):
         if vegetable is not None and vegetable not in VEGETABLES:
             raise ValueError(f"Hotpot: vegetable {vegetable!r} not in {VEGETABLES}")
-        if not 0.0 <= misalign_prob <= 1.0:
-            raise ValueError(f"Hotpot: misalign_prob must lie in [0, 1], got {misalign_prob}")
+        for name, v in (("misalign_prob", misalign_prob), ("food_miss_prob", food_miss_prob)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"Hotpot: {name} must lie in [0, 1], got {v}")
         self.misalign_prob = float(misalign_prob)
+        self.food_miss_prob = float(food_miss_prob)
         self.interaction = bool(interaction)
         self.fixed_vegetable = vegetable
         super().__init__(**kwargs)
@@ -158,6 +178,11 @@ class HotpotEnv(TabletopEnv):
             self.required = ["beef", veg]
             self.instruction = f"Dip the beef and the {NAMES[veg]}."
         self.plan = self._plan()
+        # ingredients whose first grasp will miss (no draw when off: the default episodes stay as they were)
+        self.miss_pending = (
+            {k for k in INGREDIENTS if rng.random() < self.food_miss_prob} if self.food_miss_prob > 0 else set()
+        )
+        self.failed_food: str | None = None
         self.mark_reasoning("start", self.reasoning())
 
     def _plan(self) -> list[str]:
@@ -199,8 +224,8 @@ class HotpotEnv(TabletopEnv):
     def on_grasped(self, obj: SceneObject) -> None:
         if obj.key in self.in_strainer:  # taken back out of the strainer
             del self.in_strainer[obj.key]
-        if obj.key == "strainer":
-            self.failure_active = False
+        self.failure_active = False
+        self.failed_food = None
 
     def on_human(self, text: str, kind: str) -> None:
         if kind == "request":
@@ -219,12 +244,41 @@ class HotpotEnv(TabletopEnv):
             shift = np.array([0.0, 0.035 * (1 if self.np_random.random() < 0.5 else -1), 0.0])
             s.pos = s.pos + shift
             self.emit("strainer_drifted", shift=shift.round(4).tolist())
+        if self.miss_pending and self.held is None:
+            for key in sorted(self.miss_pending):
+                o = self.objects[key]
+                if key in self.in_strainer or np.linalg.norm(self.ee_pos - o.grasp_point()) >= 0.05:
+                    continue
+                # injected food miss: the ingredient slides across its plate as the gripper comes down
+                self.miss_pending.discard(key)
+                plate = self.objects[f"plate_{key}"].pos[:2]
+                a = self.np_random.uniform(0, 2 * np.pi)
+                to_centre = plate - o.pos[:2]
+                d = np.array([np.cos(a), np.sin(a)])
+                if d @ to_centre < 0:  # slide across the plate's centre, so it stays on the plate
+                    d = -d
+                o.pos = o.pos + np.r_[d * FOOD_SLIDE, 0.0]
+                self.emit("food_slid", what=key, shift=(d * FOOD_SLIDE).round(4).tolist())
         for ev in self.events:
             if ev["type"] == "closed_empty" and self.held is None and not self.failure_active:
                 if np.hypot(*(self.ee_pos[:2] - handle[:2])) < 0.08 and self.ee_pos[2] < POT_TOP + 0.05:
                     self.failure_active = True
                     self.failures += 1
                     self.emit("failure", what="strainer_grasp_missed")
+                    self.mark_reasoning("failure", self.reasoning(failure=True))
+                    continue
+                near = [
+                    k
+                    for k in self.required
+                    if k not in self.in_strainer
+                    and np.hypot(*(self.ee_pos[:2] - self.objects[k].pos[:2])) < 0.07
+                    and self.ee_pos[2] < PLATE_TOP + 0.08
+                ]
+                if near:
+                    self.failure_active = True
+                    self.failures += 1
+                    self.failed_food = near[0]
+                    self.emit("failure", what="food_grasp_missed", food=near[0])
                     self.mark_reasoning("failure", self.reasoning(failure=True))
         if self.held is s and s.pos[2] > STRAINER_Z + STRAINER_LIFT:
             self.lifted = True
@@ -272,7 +326,7 @@ class HotpotEnv(TabletopEnv):
             area = "center" if area == "center" else f"{area}"
             parts.append(f"The pot is in the {area} area of the table and contains a hotpot strainer.")
         if failure:
-            parts.append(MISALIGNED)
+            parts.append(food_missed(self.failed_food) if self.failed_food else MISALIGNED)
         return " ".join(parts)
 
     def reasoning(
@@ -281,7 +335,7 @@ class HotpotEnv(TabletopEnv):
         history = tuple(self.done_steps)
         todo = [p for p in self.plan if p not in self.done_steps]
         if failure:
-            nxt = RETRY
+            nxt = food_retry(self.failed_food) if self.failed_food else RETRY
         elif interjection is not None:
             nxt = "Ask which vegetable the human would like."
         else:
