@@ -34,7 +34,9 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     task = {
         "name": "Hotpot",
         "dataset": str(tmp_path / "data"),
-        "collect": {"episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0, "env": {"food_miss_prob": 0.3}},
+        "collect": {
+            "episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0, "env": {"food_miss_prob": 0.3}
+        },
     }
     cmds = {
         "collect": collect_cmd(task, episodes=3, workers=1),

@@ -179,9 +179,8 @@ class HotpotEnv(TabletopEnv):
             self.instruction = f"Dip the beef and the {NAMES[veg]}."
         self.plan = self._plan()
         # ingredients whose first grasp will miss (no draw when off: the default episodes stay as they were)
-        self.miss_pending = (
-            {k for k in INGREDIENTS if rng.random() < self.food_miss_prob} if self.food_miss_prob > 0 else set()
-        )
+        p_miss = self.food_miss_prob
+        self.miss_pending = {k for k in INGREDIENTS if rng.random() < p_miss} if p_miss > 0 else set()
         self.failed_food: str | None = None
         self.mark_reasoning("start", self.reasoning())
 
