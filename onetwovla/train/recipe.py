@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -231,12 +232,17 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         tok = build_tokenizer(cfg.get("tokenizer", "phrase"), corpus(anns), int(cfg.get("vocab_size", 1024)))
         tok.save(tok_dir)
     scfg = _sample_config(cfg, method["prefix_mode"], tcfg.seed)
-    sampler = TrainingSampler([train_src] if vl_src is None else [train_src, vl_src], tok, scfg)
+    # the replay buffers' memmaps live in the run folder, so a killed run's are removed when it resumes
+    scratch = run_dir / "scratch"
+    shutil.rmtree(scratch, ignore_errors=True)
+    sampler = TrainingSampler(
+        [train_src] if vl_src is None else [train_src, vl_src], tok, scfg, scratch_dir=scratch / "train"
+    )
     # validation: held-out robot episodes (a separate vision-language source has no held-out part)
     val_cfg = replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects)
     if vl_src is not None:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
-    val = TrainingSampler([val_src], tok, val_cfg) if val_src is not None else None
+    val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")
 
     mcfg = model_config(
         cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, cfg.get("model", {}).get("overrides")
@@ -278,4 +284,8 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         progress=progress,
         export=export,
     )
-    return trainer.fit()
+    try:
+        return trainer.fit()
+    finally:
+        del sampler, val, trainer
+        shutil.rmtree(scratch, ignore_errors=True)

@@ -3,11 +3,13 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
 from recipe_helpers import METHODS, TASKS, compose
 
+from onetwovla.data.samples import TrainingSampler
 from onetwovla.eval.recipe import evaluate_from_recipe
 from onetwovla.train.config import TrainConfig
 from onetwovla.train.recipe import train_from_recipe
@@ -64,6 +66,30 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
             assert results[0].num_reasoning >= 1  # reasoning is forced at the start
         if method == "flat":
             assert results[0].num_reasoning == 0
+
+
+def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):
+    torch.set_num_threads(1)
+    cfg = compose(["method=flat", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY])
+    stale = Path(cfg["run_dir"]) / "scratch" / "train"  # as a killed run leaves it
+    stale.mkdir(parents=True)
+    (stale / "junk.memmap").write_bytes(b"0" * 1024)
+    seen = {}
+    real = TrainingSampler.__init__
+
+    def spy(self, *a, **kw):
+        seen.setdefault("dirs", []).append(kw.get("scratch_dir"))
+        seen["stale_left"] = (stale / "junk.memmap").exists()
+        real(self, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(TrainingSampler, "__init__", spy)
+        res = train_from_recipe(cfg)
+    assert res.step == 2
+    run = Path(cfg["run_dir"])
+    assert seen["dirs"] == [run / "scratch" / "train", run / "scratch" / "val"]
+    assert seen["stale_left"] is False  # removed before the new buffers are built
+    assert not (run / "scratch").exists()  # and the new ones are removed at the end
 
 
 @pytest.mark.slow
