@@ -6,7 +6,7 @@
 =========================  ====================================================================
 ``ev.success``             the task succeeded at some step of the episode
 ``ev.subtasks``            ``subtask_done`` events
-``ev.failures``            injected errors that happened (``failure`` events)
+``ev.failures``            errors that happened (``failure`` events, injected or not)
 ``ev.recovered``           failures followed by a completed subtask (the failed step was redone)
 ``ev.interactions``        human requests / interruptions (``human_said`` not of kind ``answer``)
 ``ev.questions``           times the robot spoke (``robot_said``)

@@ -2,8 +2,8 @@
 #   onetwovla-reproduce                      # CPU, object tokens
 #   onetwovla-reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
 # OneTwoVLA vs flat vs dual-system on long-horizon planning (Hotpot, Cocktail, TomatoEgg), error
-# recovery (Hotpot misaligned grasp, TomatoEgg slip), interaction (Hotpot, Cocktail) and Single-Env
-# grounding. Paper targets (real robot): long-horizon avg >= 85% and 25 points above flat; >= 80% of
+# recovery (Hotpot misaligned strainer grasp and missed ingredient grasps, TomatoEgg slip),
+# interaction (Hotpot, Cocktail) and Single-Env grounding. Paper targets (real robot): long-horizon avg >= 85% and 25 points above flat; >= 80% of
 # injected errors recovered; >= 95% of interactions handled; grounding >= 85% with flat <= 20%.
 defaults:
   - _self_
@@ -11,7 +11,7 @@ defaults:
   - override hydra/job_logging: disabled
 
 root: runs/capabilities
-tasks: [hotpot, cocktail, tomato_egg, hotpot_recovery, hotpot_hri, grounding_single]
+tasks: [hotpot, cocktail, tomato_egg, hotpot_recovery, hotpot_regrasp, hotpot_hri, grounding_single]
 methods: [onetwovla, flat, dual_system]
 collect_workers: 2
 collect_episodes: null                     # null: each task's collect.episodes
