@@ -464,7 +464,7 @@ class TabletopEnv(gym.Env):
         self.emit("episode_start", instruction=self.instruction)
         self._sync()
         info = self._info()
-        self.events = []
+        self.events, self._reported = [], 0
         return self._obs(), info
 
     def _check_action(self, action) -> np.ndarray:
@@ -484,7 +484,8 @@ class TabletopEnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
-        self.events = []
+        # events recorded since the last info (the robot's speech between steps) go into this step's
+        self.events, self._reported = self.events[self._reported :], 0
         self.frame += 1
         self.ee_pos = np.clip(self.ee_pos + a[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
         self.ee_rot = geo.rotvec_to_mat(a[3:6]) @ self.ee_rot
@@ -726,6 +727,7 @@ class TabletopEnv(gym.Env):
         }
 
     def _info(self) -> dict:
+        self._reported = len(self.events)
         return {
             "success": bool(self.success),
             "events": [dict(e) for e in self.events],

@@ -193,3 +193,15 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/Cocktail-v0", num_objects=4)
     with pytest.raises(ValueError, match="unknown split"):
         gym.make("onetwovla/GroundingOpenWorld-v0", splits=("nowhere",))
+
+
+def test_speech_between_steps_is_reported_in_the_next_steps_info_once():
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, interaction=True)
+    env.reset(seed=0)
+    env.step(np.zeros(7, np.float32))
+    env.unwrapped.say("Which vegetable would you like?")
+    _, _, _, _, info = env.step(np.zeros(7, np.float32))
+    said = [e for e in info["events"] if e["type"] == "robot_said"]
+    assert [e["text"] for e in said] == ["Which vegetable would you like?"]
+    _, _, _, _, info = env.step(np.zeros(7, np.float32))
+    assert not [e for e in info["events"] if e["type"] == "robot_said"]

@@ -13,7 +13,10 @@ from onetwovla.policy import StateLayout
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("task,kwargs", [("GroundingSingle", {}), ("Hotpot", {"misalign_prob": 1.0})])
+@pytest.mark.parametrize(
+    "task,kwargs",
+    [("GroundingSingle", {}), ("Hotpot", {"misalign_prob": 1.0}), ("Hotpot", {"interaction": True})],
+)
 def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     torch.set_num_threads(1)
     cfg = EvalConfig(task=task, episodes=4, num_envs=2, env_kwargs=kwargs, videos=1)
@@ -29,7 +32,9 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     assert [r.success for r in results] == direct
     assert summary["success_rate"] == pytest.approx(sum(direct) / len(direct))
     assert summary["success_rate"] >= 0.75
-    if task == "Hotpot":
+    if kwargs.get("interaction"):  # the human asks, the robot asks back, the human answers
+        assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
+    elif task == "Hotpot":
         assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
         assert all(r.subtasks >= 3 for r in results if r.success)
     assert results[0].video and (tmp_path / "videos").is_dir()
