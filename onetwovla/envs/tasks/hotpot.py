@@ -263,6 +263,7 @@ class HotpotEnv(TabletopEnv):
                 if np.hypot(*(self.ee_pos[:2] - handle[:2])) < 0.08 and self.ee_pos[2] < POT_TOP + 0.05:
                     self.failure_active = True
                     self.failures += 1
+                    self.failed_food = None
                     self.emit("failure", what="strainer_grasp_missed")
                     self.mark_reasoning("failure", self.reasoning(failure=True))
                     continue
