@@ -131,6 +131,19 @@ class ScriptedExpert:
         yield from self.move(p, yaw=yaw, tol=0.003)
         yield from self.grip(width)
 
+    def grasp_until_held(
+        self, key: str, attempts: int = 3, scale: float | None = None, **approach
+    ) -> Iterator[np.ndarray]:
+        """Approach and grasp object ``key``; after a miss open, retract and aim again where it lies now."""
+        env = self.env
+        obj = env.objects[key]
+        for _ in range(attempts):
+            yield from self.approach_and_grasp(self.jitter(obj.grasp_point(), scale), yaw=0.0, **approach)
+            if env.held is obj:
+                return
+            yield from self.grip(MAX_WIDTH, n=2)
+            yield from self.move(env.ee_pos + np.array([0, 0, 0.06]), tol=0.01)  # retract
+
     def lift(self, dz: float = 0.12, yaw: float = 0.0) -> Iterator[np.ndarray]:
         p = self.env.ee_pos.copy()
         yield from self.move([p[0], p[1], p[2] + dz], yaw=yaw, tol=0.01)
@@ -157,13 +170,7 @@ class ScriptedExpert:
 class HotpotExpert(ScriptedExpert):
     def dip(self, key: str) -> Iterator[np.ndarray]:
         env = self.env
-        o = env.objects[key]
-        for _attempt in range(3):  # a missed grasp: open, retract, aim again at where it lies now
-            yield from self.approach_and_grasp(self.jitter(o.grasp_point()), yaw=0.0)
-            if env.held is o:
-                break
-            yield from self.grip(MAX_WIDTH, n=2)
-            yield from self.move(env.ee_pos + np.array([0, 0, 0.06]), tol=0.01)  # retract
+        yield from self.grasp_until_held(key)
         s = env.objects["strainer"]
         drop = self.jitter(s.pos + np.array([0.0, 0.0, 0.11]), 0.008)
         yield from self.place_at(drop)
@@ -199,13 +206,7 @@ class HotpotExpert(ScriptedExpert):
             max_steps=COOK_STEPS + 5,
         )
         # grasp the strainer handle; the target is fixed when the approach starts
-        for _attempt in range(3):
-            handle = env.objects["strainer"].grasp_point()
-            yield from self.approach_and_grasp(self.jitter(handle, 0.002), yaw=0.0, above=0.08)
-            if env.held is env.objects["strainer"]:
-                break
-            yield from self.grip(MAX_WIDTH, n=2)
-            yield from self.move(env.ee_pos + np.array([0, 0, 0.06]), tol=0.01)  # retract
+        yield from self.grasp_until_held("strainer", scale=0.002, above=0.08)
         yield from self.wait_until(
             lambda: all(env.frame - env.in_strainer.get(k, env.frame) >= COOK_STEPS for k in env.required),
             max_steps=COOK_STEPS + 5,

@@ -287,5 +287,4 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     try:
         return trainer.fit()
     finally:
-        del sampler, val, trainer
         shutil.rmtree(scratch, ignore_errors=True)

@@ -260,13 +260,6 @@ class HotpotEnv(TabletopEnv):
                 self.emit("food_slid", what=key, shift=(d * FOOD_SLIDE).round(4).tolist())
         for ev in self.events:
             if ev["type"] == "closed_empty" and self.held is None and not self.failure_active:
-                if np.hypot(*(self.ee_pos[:2] - handle[:2])) < 0.08 and self.ee_pos[2] < POT_TOP + 0.05:
-                    self.failure_active = True
-                    self.failures += 1
-                    self.failed_food = None
-                    self.emit("failure", what="strainer_grasp_missed")
-                    self.mark_reasoning("failure", self.reasoning(failure=True))
-                    continue
                 near = [
                     k
                     for k in self.required
@@ -274,12 +267,10 @@ class HotpotEnv(TabletopEnv):
                     and np.hypot(*(self.ee_pos[:2] - self.objects[k].pos[:2])) < 0.07
                     and self.ee_pos[2] < PLATE_TOP + 0.08
                 ]
-                if near:
-                    self.failure_active = True
-                    self.failures += 1
-                    self.failed_food = near[0]
-                    self.emit("failure", what="food_grasp_missed", food=near[0])
-                    self.mark_reasoning("failure", self.reasoning(failure=True))
+                if np.hypot(*(self.ee_pos[:2] - handle[:2])) < 0.08 and self.ee_pos[2] < POT_TOP + 0.05:
+                    self._missed(None)
+                elif near:
+                    self._missed(near[0])
         if self.held is s and s.pos[2] > STRAINER_Z + STRAINER_LIFT:
             self.lifted = True
             cooked = all(
@@ -292,6 +283,17 @@ class HotpotEnv(TabletopEnv):
                 self.success = True
                 self.complete_step(self.plan[-1])
                 self.mark_reasoning("subtask", self.reasoning())
+
+    def _missed(self, food: str | None) -> None:
+        """A grasp came up empty: on the strainer handle (``food`` None) or on an ingredient."""
+        self.failure_active = True
+        self.failures += 1
+        self.failed_food = food
+        if food is None:
+            self.emit("failure", what="strainer_grasp_missed")
+        else:
+            self.emit("failure", what="food_grasp_missed", food=food)
+        self.mark_reasoning("failure", self.reasoning(failure=True))
 
     def task_info(self) -> dict:
         return {
