@@ -121,6 +121,12 @@ class OneTwoVLAConfig:
     obs_mode: ObsMode = "objects"
     """Observation tokens in the prefix: object rows, camera images, or both. Objects are the CPU
     default (scene reasoning is learnable from them on CPU); pixels are the paper's path."""
+    positions: str = "packed"
+    """Rotary positions. ``"packed"`` (pi0): positions count the real tokens only, so a hidden object
+    row or a longer prefix text moves every later token, and the state/action tokens' distance to
+    each observation token changes with the prefix content. ``"slots"``: every observation slot and
+    text index keeps its own position, and the suffix starts at ``num_obs_tokens + max_prefix_len``
+    whatever the prefix holds, so those distances are constant (checkpoints of pi0 expect "packed")."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     num_cameras: int = 2
@@ -169,6 +175,8 @@ class OneTwoVLAConfig:
     """Share the LM head with the token embedding (PaliGemma does)."""
 
     def __post_init__(self) -> None:
+        if self.positions not in ("packed", "slots"):
+            raise ValueError(f"positions must be 'packed' or 'slots', got {self.positions!r}")
         if self.obs_mode not in ("objects", "pixels", "both"):
             raise ValueError(f"obs_mode must be 'objects', 'pixels' or 'both', got {self.obs_mode!r}")
         b, e = self.backbone, self.expert

@@ -287,6 +287,17 @@ class OneTwoVLA(nn.Module):
         n_obs = sum(p.shape[1] for p in parts[:-1])
         return torch.cat(parts, dim=1), torch.cat(masks, dim=1), n_obs + _last_true(tmask)
 
+    def positions(self, pad: Tensor) -> tuple[Tensor, Tensor]:
+        """Rotary positions of the prefix tokens (B, L) and of the first suffix token (B,), for the
+        prefix key mask ``pad`` (B, L) (see ``OneTwoVLAConfig.positions``)."""
+        if self.config.positions == "slots":
+            B, L = pad.shape
+            c = self.config
+            pos = torch.arange(L, device=pad.device).expand(B, L)
+            start = torch.full((B,), c.num_obs_tokens + c.max_prefix_len, dtype=torch.long, device=pad.device)
+            return pos, start
+        return (pad.long().cumsum(1) - 1).clamp_min(0), pad.sum(1)
+
     # ------------------------------------------------------------------ joint (uncached) forward
     def _joint(
         self,
@@ -305,7 +316,8 @@ class OneTwoVLA(nn.Module):
         dev = prefix_pad.device
         Ns = 0 if suffix_tokens is None else suffix_tokens.shape[1]
         Ne = 0 if expert_embeds is None else expert_embeds.shape[1]
-        n_real = prefix_pad.sum(1, keepdim=True)  # (B, 1)
+        prefix_pos, start = self.positions(prefix_pad)
+        n_real = start[:, None]  # (B, 1) position of the first suffix token
         total = Np + Ns + Ne
         mask = torch.zeros(B, total, total, dtype=torch.bool, device=dev)
         mask[:, :, :Np] = prefix_pad[:, None, :]  # every token sees the real prefix tokens
@@ -315,7 +327,6 @@ class OneTwoVLA(nn.Module):
         if Ne:
             mask[:, Np + Ns :, Np + Ns :] = self.flow.block_mask(B, dev)
         mask |= torch.eye(total, dtype=torch.bool, device=dev)[None]
-        prefix_pos = (prefix_pad.long().cumsum(1) - 1).clamp_min(0)
         hidden = [prefix_embeds]
         pos = [prefix_pos]
         if Ns:
@@ -339,7 +350,7 @@ class OneTwoVLA(nn.Module):
         embeds, pad, last = self.embed_prefix(td)
         B, L = pad.shape
         mask = (pad[:, None, :] & pad[:, :, None]) | torch.eye(L, dtype=torch.bool, device=pad.device)[None]
-        pos = (pad.long().cumsum(1) - 1).clamp_min(0)
+        pos, start = self.positions(pad)
         rec = RecordKV()
         (out,) = mixture_forward([self.backbone], [embeds], [pos], mask, rec)
         hidden = out[torch.arange(B, device=out.device), last]
@@ -347,7 +358,7 @@ class OneTwoVLA(nn.Module):
             k=torch.stack(rec.k, dim=1),
             v=torch.stack(rec.v, dim=1),
             mask=pad,
-            next_pos=pad.sum(1),
+            next_pos=start,
             hidden=hidden,
             embeds=embeds,
         )

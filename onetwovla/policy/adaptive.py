@@ -201,9 +201,19 @@ class _StatefulPolicy(TensorDictModuleBase):
         return res.content, ok
 
     def _adopt_reasoning(
-        self, st: dict, obs: ObsBatch, i: int, text: str, ref_obs: ObsBatch | None = None
+        self,
+        st: dict,
+        obs: ObsBatch,
+        i: int,
+        text: str,
+        ref_obs: ObsBatch | None = None,
+        reset_history: bool = True,
     ) -> bool:
-        """Set R from generated text (Algorithm 1 line 6); returns False (R kept) when it does not parse."""
+        """Set R from generated text (Algorithm 1 line 6); returns False (R kept) when it does not parse.
+
+        ``reset_history``: restart the proprio history from the current state, as OneTwoVLA's
+        training does after a reasoning step (the robot held still); the dual system keeps acting
+        while it reasons and its action model is trained on the full history, so it passes False."""
         content, ok = self._parse(text)
         if not ok:
             st[L.NUM_UNPARSEABLE][i] += 1
@@ -212,10 +222,11 @@ class _StatefulPolicy(TensorDictModuleBase):
         prev = self._reasoning_text(st, i)
         prev_q = ReasoningContent.parse(prev, required=()).content.robot_question if prev else None
         write_text(st[L.REASONING], st[L.REASONING_LEN], i, content.render())
-        # training clamps the proprio history at the reference frame (the robot holds still while
-        # it reasons): start the history afresh from the current state
-        hist = st[L.PROPRIO_HISTORY]
-        hist[i] = hist[i, -1:].expand_as(hist[i])
+        if reset_history:
+            # training clamps the proprio history at the reference frame (the robot holds still
+            # while it reasons): start the history afresh from the current state
+            hist = st[L.PROPRIO_HISTORY]
+            hist[i] = hist[i, -1:].expand_as(hist[i])
         if ref_obs is None:
             self._set_reference(st, obs, torch.tensor([i]))
         else:

@@ -69,7 +69,7 @@ class DualSystemPolicy(_StatefulPolicy):
                 ref_objects=st.get(L.PENDING_REF_OBJECTS),
                 ref_images=st.get(L.PENDING_REF_IMAGES),
             )
-            self._adopt_reasoning(st, obs, i, text, ref_obs=ref)
+            self._adopt_reasoning(st, obs, i, text, ref_obs=ref, reset_history=False)
             cd[i] = -1
         # 2) System Two is called at fixed intervals (one call in flight at a time)
         call = (cd < 0) & (~st[L.STARTED] | (st[L.SINCE_CALL] >= dual.call_every))

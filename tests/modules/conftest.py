@@ -10,10 +10,12 @@ def _one_thread():
     torch.manual_seed(0)
 
 
-@pytest.fixture
-def cfg() -> OneTwoVLAConfig:
+@pytest.fixture(params=["packed", "slots"])
+def cfg(request) -> OneTwoVLAConfig:
     # untied head: a random tied head tends to repeat its input token, which makes decoding tests weak
-    return OneTwoVLAConfig.tiny(tie_word_embeddings=False, max_objects=4, action_horizon=6)
+    return OneTwoVLAConfig.tiny(
+        tie_word_embeddings=False, max_objects=4, action_horizon=6, positions=request.param
+    )
 
 
 @pytest.fixture

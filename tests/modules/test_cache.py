@@ -6,6 +6,7 @@ Tolerance: 1e-5 absolute on float32 logits/actions (different kernel shapes reor
 import torch
 
 from onetwovla.data import keys
+from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
 from onetwovla.modules.model import OUT_DECISION_LOGITS, OUT_SUFFIX_HIDDEN, sample_from_logits
 
 ATOL = 1e-5
@@ -139,3 +140,22 @@ def test_actions_are_returned_in_raw_units(model, cfg):
         model.set_normalization({keys.ACTION: {"mean": [1.0] * 7, "std": [2.0] * 7}})
         scaled = model.sample_actions(cache, td[keys.STATE], noise=noise)
     torch.testing.assert_close(scaled, base * 2.0 + 1.0)
+
+
+def test_slot_positions_keep_the_suffix_in_place_whatever_the_prefix_holds():
+    """``positions="slots"``: hiding object rows or lengthening the text moves no later token, so the
+    state/action tokens keep their distance to every observation slot; ``"packed"`` (pi0) shifts them."""
+    starts = {}
+    for mode in ("packed", "slots"):
+        cfg = OneTwoVLAConfig.tiny(max_objects=4, positions=mode)
+        model = OneTwoVLA(cfg).eval()
+        td = cfg.fake_batch(4, seed=7)
+        with torch.no_grad():
+            cache = model.encode_prefix(td)
+        starts[mode] = cache.next_pos
+        if mode == "slots":
+            assert cache.next_pos.tolist() == [cfg.num_obs_tokens + cfg.max_prefix_len] * 4
+            pos, _ = model.positions(cache.mask)
+            assert pos[0].tolist() == list(range(cache.mask.shape[1]))
+    # fake_batch varies visible rows and text lengths per sample
+    assert len(set(starts["packed"].tolist())) > 1

@@ -159,6 +159,11 @@ def test_dual_system_answer_arrives_after_latency_while_acting_on_stale_command(
     assert [p.endswith("Now I need to: Reach the goal.") for p in actor.prefixes[:2]] == [True, True]
     assert td[L.DECISION][5] == 1 and td["next", L.NUM_REASONING][-1] == 3
     assert any(p.endswith("Now I need to: Ask.") for p in actor.prefixes)
+    # System One keeps moving while System Two reasons, and is trained on the full proprio history:
+    # an arriving answer must not restart the history (rows 5, 1, 0 steps ago stay distinct)
+    # (answers land at steps 2 and 7, System One acts at steps 2, 6 and 10)
+    x = td["proprio"][:, 0]
+    assert actor.act_states[2][0, :, 0].tolist() == pytest.approx([x[5].item(), x[9].item(), x[10].item()])
 
 
 def test_policy_config_errors_name_the_field():
