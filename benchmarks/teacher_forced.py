@@ -1,0 +1,144 @@
+"""Action precision of trained policies with the scripted expert driving the robot (teacher forcing).
+
+The env runs a held-out seed with the expert's own actions; the policy is called every step as in
+deployment (it reasons and acts on its own schedule, its state evolves), and each action chunk it
+proposes is compared with the expert's next ``H`` actions: the error is the distance between the
+end points of the two chunks' summed position deltas. The robot's states never leave the expert's
+distribution, so differences between policies here are differences in what they predict, not in
+what their own mistakes lead to.
+
+    MUJOCO_GL=egl python benchmarks/teacher_forced.py RUN [RUN ...] [--task Hotpot] [--episodes 4]
+        [--seed-base 1000000] [--position-shift 0] [--seed 0] [--threads 1] [--out-dir benchmarks/results]
+
+``RUN`` is ``method=path``: a run or checkpoint folder and its method (``onetwovla``, ``flat``), e.g.
+``onetwovla=runs/long/hotpot/onetwovla``; ``dual_system=RUN`` scores System One (with ``--reasoner``,
+System Two's run, answering on its own schedule). ``--position-shift N`` moves the action tokens' rotary
+positions by N (a probe of how much a model leans on positions). Writes ``teacher_forced.md``
+under ``--out-dir``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import RESULTS_DIR, header_lines  # noqa: E402
+
+
+class _ExpertDriven:
+    """Calls the policy, scores the chunk it proposed this step, then executes the expert's action."""
+
+    def __init__(self, policy, actions: np.ndarray, horizon: int, proposed: list, errors: list) -> None:
+        self.policy, self.actions, self.horizon = policy, actions, horizon
+        self.proposed, self.errors, self.t = proposed, errors, 0
+
+    def __call__(self, td):
+        before = len(self.proposed)
+        out = self.policy(td)
+        t, a = self.t, self.actions
+        if len(self.proposed) > before and t + self.horizon <= len(a):
+            pred = self.proposed[-1][0, :, :3].sum(0).numpy()
+            self.errors.append(float(np.linalg.norm(pred - a[t : t + self.horizon, :3].sum(0))))
+        out.set(
+            "action",
+            torch.as_tensor(a[min(t, len(a) - 1)], dtype=torch.float32).reshape(out.get("action").shape),
+        )
+        self.t += 1
+        return out
+
+
+def chunk_errors(
+    run: str, method: str, task: str, seeds: list[int], shift: int = 0, reasoner: str | None = None
+) -> np.ndarray:
+    """End-point errors (m) of every chunk the policy proposes along expert-driven episodes
+    (``reasoner``: System Two's run folder for ``method="dual_system"``)."""
+    import gymnasium as gym
+
+    import onetwovla.envs
+    from onetwovla.envs.rollout import run_expert
+    from onetwovla.eval.recipe import build_policy
+    from onetwovla.policy.env import make_env
+
+    cfg = {
+        "method": {"name": method, "policy": {}, "reasoner_run": reasoner},
+        "task": {"name": task, "required_fields": None},
+        "run_dir": run,
+    }
+    policy, layout, _ = build_policy(cfg)
+    backend = policy.backend
+    act = backend.act
+    proposed: list[torch.Tensor] = []
+
+    def recording_act(cache, state):
+        if shift:
+            cache = dataclasses.replace(cache, next_pos=cache.next_pos + shift)
+        chunk = act(cache, state)
+        proposed.append(chunk.detach().clone())
+        return chunk
+
+    backend.act = recording_act
+    horizon = backend.action_horizon
+    expert_env = gym.make(onetwovla.envs.env_id(task), render_cameras=False)
+    errors: list[float] = []
+    for seed in seeds:
+        demo = run_expert(expert_env, seed=seed)
+        actions = demo.arrays["action"]
+        env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed])
+        forced = _ExpertDriven(policy, actions, horizon, proposed, errors)
+        env.rollout(len(actions), forced, break_when_any_done=False)
+        env.close()
+    backend.act = act
+    return np.asarray(errors)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", help="method=path (run or checkpoint folder)")
+    p.add_argument("--task", default="Hotpot")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--seed-base", type=int, default=1_000_000)
+    p.add_argument("--position-shift", type=int, default=0)
+    p.add_argument("--reasoner", default=None, help="System Two's run folder for dual_system=RUN")
+    p.add_argument("--seed", type=int, default=0, help="torch seed of the flow noise, per run")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    seeds = [args.seed_base + i for i in range(args.episodes)]
+    lines = header_lines("Teacher-forced action precision")
+    lines += [
+        "",
+        f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}, the scripted expert drives the robot;"
+        f" action-token position shift {args.position_shift}",
+        "",
+        "| method | run | chunks | median error (cm) | mean (cm) | 90th percentile (cm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for spec in args.runs:
+        method, sep, run = spec.partition("=")
+        if not sep:
+            p.error(f"run {spec!r}: expected method=path")
+        torch.manual_seed(args.seed)  # the flow noise: every run draws the same
+        e = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner) * 100
+        stats = f"{np.median(e):.2f} | {e.mean():.2f} | {np.percentile(e, 90):.2f}"
+        lines.append(f"| {method} | {run} | {len(e)} | {stats} |")
+        print(lines[-1], flush=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    out = args.out_dir / "teacher_forced.md"
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
