@@ -35,37 +35,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import RESULTS_DIR, header_lines  # noqa: E402
 
 
-class _ExpertDriven:
-    """Calls the policy, scores the chunk it proposed this step, then executes the expert's action."""
-
-    def __init__(self, policy, actions: np.ndarray, horizon: int, proposed: list, errors: list) -> None:
-        self.policy, self.actions, self.horizon = policy, actions, horizon
-        self.proposed, self.errors, self.t = proposed, errors, 0
-
-    def __call__(self, td):
-        before = len(self.proposed)
-        out = self.policy(td)
-        t, a = self.t, self.actions
-        if len(self.proposed) > before and t + self.horizon <= len(a):
-            pred = self.proposed[-1][0, :, :3].sum(0).numpy()
-            self.errors.append(float(np.linalg.norm(pred - a[t : t + self.horizon, :3].sum(0))))
-        out.set(
-            "action",
-            torch.as_tensor(a[min(t, len(a) - 1)], dtype=torch.float32).reshape(out.get("action").shape),
-        )
-        self.t += 1
-        return out
-
-
 def chunk_errors(
     run: str, method: str, task: str, seeds: list[int], shift: int = 0, reasoner: str | None = None
 ) -> np.ndarray:
     """End-point errors (m) of every chunk the policy proposes along expert-driven episodes
     (``reasoner``: System Two's run folder for ``method="dual_system"``)."""
-    import gymnasium as gym
-
     import onetwovla.envs
-    from onetwovla.envs.rollout import run_expert
+    from onetwovla.eval.expert import ExpertDriven
     from onetwovla.eval.recipe import build_policy
     from onetwovla.policy.env import make_env
 
@@ -76,28 +52,35 @@ def chunk_errors(
     }
     policy, layout, _ = build_policy(cfg)
     backend = policy.backend
-    act = backend.act
-    proposed: list[torch.Tensor] = []
+    act, horizon = backend.act, backend.action_horizon
+    expert: list[ExpertDriven] = []
+    proposed: list[tuple[int, np.ndarray]] = []  # (step, end point of the chunk's position deltas)
 
     def recording_act(cache, state):
         if shift:
             cache = dataclasses.replace(cache, next_pos=cache.next_pos + shift)
         chunk = act(cache, state)
-        proposed.append(chunk.detach().clone())
+        proposed.append((len(expert[0].actions), chunk[0, :, :3].sum(0).numpy()))
         return chunk
 
+    def wrap(env):
+        expert[:] = [ExpertDriven(env)]
+        return expert[0]
+
     backend.act = recording_act
-    horizon = backend.action_horizon
-    expert_env = gym.make(onetwovla.envs.env_id(task), render_cameras=False)
     errors: list[float] = []
-    for seed in seeds:
-        demo = run_expert(expert_env, seed=seed)
-        actions = demo.arrays["action"]
-        env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed])
-        forced = _ExpertDriven(policy, actions, horizon, proposed, errors)
-        env.rollout(len(actions), forced, break_when_any_done=False)
-        env.close()
-    backend.act = act
+    try:
+        for seed in seeds:
+            proposed.clear()
+            env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed], gym_wrappers=[wrap])
+            env.rollout(expert[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
+            done = np.asarray(expert[0].actions)
+            for t, end in proposed:
+                if t + horizon <= len(done):
+                    errors.append(float(np.linalg.norm(end - done[t : t + horizon, :3].sum(0))))
+            env.close()
+    finally:
+        backend.act = act
     return np.asarray(errors)
 
 

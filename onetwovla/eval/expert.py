@@ -15,11 +15,15 @@ from tensordict.nn import TensorDictModuleBase
 
 
 class ExpertDriven(gym.Wrapper):
+    """Executes the scripted expert's action at every step; ``actions`` holds those executed since
+    the last reset (what a policy's proposals can be compared with)."""
+
     def __init__(self, env: gym.Env, noise: float = 0.0015) -> None:
         super().__init__(env)
         self.noise = noise
         self._obs = None
         self.expert = None
+        self.actions: list = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         from onetwovla.envs.experts import make_expert
@@ -27,10 +31,13 @@ class ExpertDriven(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self.expert = make_expert(self.env, seed=0 if seed is None else int(seed), noise=self.noise)
         self._obs = obs
+        self.actions = []
         return obs, info
 
     def step(self, action):
-        obs, r, term, trunc, info = self.env.step(self.expert.act(self._obs))
+        expert_action = self.expert.act(self._obs)
+        self.actions.append(expert_action)
+        obs, r, term, trunc, info = self.env.step(expert_action)
         self._obs = obs
         return obs, r, term, trunc, info
 

@@ -317,7 +317,7 @@ class OneTwoVLA(nn.Module):
         Ns = 0 if suffix_tokens is None else suffix_tokens.shape[1]
         Ne = 0 if expert_embeds is None else expert_embeds.shape[1]
         prefix_pos, start = self.positions(prefix_pad)
-        n_real = start[:, None]  # (B, 1) position of the first suffix token
+        start = start[:, None]  # (B, 1) position of the first suffix token
         total = Np + Ns + Ne
         mask = torch.zeros(B, total, total, dtype=torch.bool, device=dev)
         mask[:, :, :Np] = prefix_pad[:, None, :]  # every token sees the real prefix tokens
@@ -331,9 +331,9 @@ class OneTwoVLA(nn.Module):
         pos = [prefix_pos]
         if Ns:
             hidden[0] = torch.cat([prefix_embeds, self.backbone.embed(suffix_tokens)], dim=1)
-            pos[0] = torch.cat([prefix_pos, n_real + torch.arange(Ns, device=dev)[None]], dim=1)
+            pos[0] = torch.cat([prefix_pos, start + torch.arange(Ns, device=dev)[None]], dim=1)
         hidden.append(expert_embeds)
-        pos.append(n_real + torch.arange(Ne, device=dev)[None] if Ne else None)
+        pos.append(start + torch.arange(Ne, device=dev)[None] if Ne else None)
         last_rows = None
         if prefix_rows is not None:
             kept = prefix_rows

@@ -3,8 +3,9 @@
 #   onetwovla-reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
 # OneTwoVLA vs flat vs dual-system on long-horizon planning (Hotpot, Cocktail, TomatoEgg), error
 # recovery (Hotpot misaligned strainer grasp and missed ingredient grasps, TomatoEgg slip),
-# interaction (Hotpot, Cocktail) and Single-Env grounding. Paper targets (real robot): long-horizon avg >= 85% and 25 points above flat; >= 80% of
-# injected errors recovered; >= 95% of interactions handled; grounding >= 85% with flat <= 20%.
+# interaction (Hotpot, Cocktail) and Single-Env grounding. Paper targets (real robot): long-horizon
+# avg >= 85% and 25 points above flat; >= 80% of injected errors recovered; >= 95% of interactions
+# handled; grounding >= 85% with flat <= 20%.
 defaults:
   - _self_
   - override hydra/hydra_logging: disabled

@@ -1,6 +1,7 @@
 """The evaluator driven by the scripted expert reports the expert's own success on the same seeds."""
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 
@@ -38,3 +39,15 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
         assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
         assert all(r.subtasks >= 3 for r in results if r.success)
     assert results[0].video and (tmp_path / "videos").is_dir()
+
+
+def test_expert_driven_records_the_actions_it_executes():
+    env = ExpertDriven(gym.make("onetwovla/Hotpot-v0", render_cameras=False))
+    env.reset(seed=3)
+    proprio = [env.step(np.zeros(7, np.float32))[0]["proprio"] for _ in range(5)]
+    assert len(env.actions) == 5
+    # the ee position moved by the recorded actions, not by the zero actions passed in
+    assert np.abs(np.asarray(env.actions)[:, :3]).sum() > 0
+    assert not np.allclose(proprio[0][:3], proprio[-1][:3])
+    env.reset(seed=4)
+    assert env.actions == []
