@@ -66,6 +66,22 @@ def prefix_text(
     return f"{head}\n{body}" if body else head
 
 
+def context_text(
+    reasoning: ReasoningContent | str | None, keep_scene: bool = True
+) -> ReasoningContent | str | None:
+    """The reasoning in force as the prefix carries it: unchanged, or without its scene description
+    (``keep_scene=False``, ``OneTwoVLAConfig.context_scene``). Text is parsed leniently first; a
+    next-step command (text without field labels) is left as it is."""
+    if keep_scene or reasoning is None:
+        return reasoning
+    if isinstance(reasoning, str):
+        parsed = ReasoningContent.parse(reasoning, required=())
+        if not parsed.ok or parsed.content.scene is None:
+            return reasoning
+        reasoning = parsed.content
+    return reasoning.with_(scene=None) if reasoning.scene is not None else reasoning
+
+
 @dataclass(frozen=True)
 class PrefixParts:
     """``split_prefix_text`` result: the instruction, the interaction turns and the reasoning text."""

@@ -273,6 +273,9 @@ class SampleConfig:
     """Fraction of vision-language samples in a batch (co-training mixture)."""
     max_objects: int | None = None
     """Object rows per sample; None: the largest of the sources (smaller sources are zero-padded)."""
+    context_scene: bool = True
+    """Keep the scene description of the reasoning in force in the prefix (the paper's layout);
+    the trained model's ``OneTwoVLAConfig.context_scene`` follows it, so inference matches."""
     seed: int = 0
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
@@ -433,7 +436,7 @@ class TrainingSampler:
         if row is not None:
             return row
         tok, cfg = self.tokenizer, self.cfg
-        p, pm = tok.encode_prefix(spec.prefix_text(), cfg.max_prefix_len)
+        p, pm = tok.encode_prefix(spec.prefix_text(cfg.context_scene), cfg.max_prefix_len)
         decision_id = tok.bor_id if spec.decision == keys.BOR else tok.boa_id
         s, sm, rm = tok.encode_suffix(decision_id, spec.target_text(), cfg.max_suffix_len)
         row = self._n_text

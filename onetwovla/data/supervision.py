@@ -44,7 +44,7 @@ import numpy as np
 
 from onetwovla.data import keys
 from onetwovla.data.annotation import EpisodeAnnotation, Interval
-from onetwovla.data.prompt import human_line, prefix_text, robot_line
+from onetwovla.data.prompt import context_text, human_line, prefix_text, robot_line
 from onetwovla.data.reasoning import ReasoningContent
 
 PREFIX_MODES = ("reasoning", "instruction", "next_step")
@@ -173,8 +173,10 @@ class SampleSpec:
     def text_key(self) -> tuple[int, int, int, int, int]:
         return (self.episode, self.interval, self.alternative, int(self.case), self.variant)
 
-    def prefix_text(self) -> str:
-        return prefix_text(self.instruction, self.interaction, self.context)
+    def prefix_text(self, keep_scene: bool = True) -> str:
+        """The prefix text; ``keep_scene=False`` leaves the context's scene description out
+        (``OneTwoVLAConfig.context_scene``)."""
+        return prefix_text(self.instruction, self.interaction, context_text(self.context, keep_scene))
 
     def target_text(self) -> str | None:
         return None if self.reasoning_target is None else self.reasoning_target.render()

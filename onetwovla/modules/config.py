@@ -127,6 +127,11 @@ class OneTwoVLAConfig:
     each observation token changes with the prefix content. ``"slots"``: every observation slot and
     text index keeps its own position, and the suffix starts at ``num_obs_tokens + max_prefix_len``
     whatever the prefix holds, so those distances are constant (checkpoints of pi0 expect "packed")."""
+    context_scene: bool = True
+    """Keep the scene description of the reasoning in force in the prefix (the paper's layout).
+    ``False``: the prefix carries its plan, history, next step and dialogue fields only; the scene
+    description is still generated at each reasoning step (it leads the chain of thought), but the
+    decision and the actions read the scene from the observation tokens alone."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     num_cameras: int = 2

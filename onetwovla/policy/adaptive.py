@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from onetwovla.data import keys
-from onetwovla.data.prompt import prefix_text, robot_line
+from onetwovla.data.prompt import context_text, prefix_text, robot_line
 from onetwovla.data.reasoning import CORE_FIELDS, ReasoningContent
 from onetwovla.policy import ensemble
 from onetwovla.policy import layout as L
@@ -195,6 +195,12 @@ class _StatefulPolicy(TensorDictModuleBase):
         n = int(st[L.REASONING_LEN][i])
         return decode_text(st[L.REASONING][i], n) if n > 0 else None
 
+    def _context(self, st: dict, i: int, backend=None):
+        """The reasoning in force as ``backend``'s model (default: the policy's) reads it in its
+        prefix (``OneTwoVLAConfig.context_scene``)."""
+        cfg = getattr(backend or self.backend, "cfg", None)
+        return context_text(self._reasoning_text(st, i), getattr(cfg, "context_scene", True))
+
     def _parse(self, text: str):
         res = ReasoningContent.parse(text, required=self.cfg.required_fields)
         ok = res.ok and not res.content.is_empty
@@ -320,7 +326,7 @@ class OneTwoPolicy(_StatefulPolicy):
         instr = self._instruction(td, i)
         if self.cfg.method == "flat":
             return prefix_text(instr, self._lines(st, i) if self.cfg.flat_sees_interaction else ())
-        return prefix_text(instr, self._lines(st, i), self._reasoning_text(st, i))
+        return prefix_text(instr, self._lines(st, i), self._context(st, i))
 
     def _step(self, td, st, obs, hold) -> None:
         cfg = self.cfg

@@ -79,7 +79,7 @@ class DualSystemPolicy(_StatefulPolicy):
             r_obs.ref_objects = None if obs.ref_objects is None else st[L.REF_OBJECTS][idx]
             r_obs.ref_images = None if obs.ref_images is None else st[L.REF_IMAGES][idx]
             texts_in = [
-                prefix_text(self._instruction(td, i), self._lines(st, i), self._reasoning_text(st, i))
+                prefix_text(self._instruction(td, i), self._lines(st, i), self._context(st, i, self.reasoner))
                 for i in idx.tolist()
             ]
             cache, _ = self.reasoner.encode(r_obs, texts_in)

@@ -179,8 +179,14 @@ def model_config(
         image_size=images.shape[2],
         max_prefix_len=sample_cfg.max_prefix_len,
         max_suffix_len=sample_cfg.max_suffix_len,
+        context_scene=sample_cfg.context_scene,
     )
     over = dict(overrides or {})
+    if "context_scene" in over and bool(over["context_scene"]) != sample_cfg.context_scene:
+        raise ValueError(
+            "model.overrides.context_scene: the prefix layout is the sampler's; set sample.context_scene "
+            "(+sample.context_scene=false) and the model follows it"
+        )
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
 

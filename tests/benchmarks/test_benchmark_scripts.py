@@ -97,3 +97,14 @@ def test_script_tiny_mode_runs(script, tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     md = tmp_path / f"{script}.md"
     assert md.is_file() and "machine:" in md.read_text() and "command:" in md.read_text()
+
+
+def test_reasoning_oracle_swaps_location_words_as_whole_words():
+    from reasoning_oracle import swap_locations
+
+    text = "The beef is on the top-left plate. The cabbage is on the bottom-right plate. The pot is right."
+    assert swap_locations(text) == (
+        "The beef is on the bottom-right plate. The cabbage is on the top-left plate. The pot is left."
+    )
+    assert swap_locations(swap_locations(text)) == text
+    assert swap_locations("A bright lamp.") == "A bright lamp."  # "right" inside a word stays

@@ -158,6 +158,22 @@ def test_prefix_text_decodes(tok, robot_source):
         assert text.startswith("Instruction: ")
 
 
+def test_prefix_without_scene_description(tok, robot_source):
+    texts = {
+        keep: [
+            tok.decode(b[keys.PREFIX_TOKENS][i].tolist())
+            for b in [
+                TrainingSampler([robot_source], tok, SampleConfig(seed=1, context_scene=keep)).sample(32)
+            ]
+            for i in range(32)
+        ]
+        for keep in (True, False)
+    }
+    assert any("Scene description" in t for t in texts[True])
+    assert not any("Scene description" in t for t in texts[False])
+    assert any("Now I need to" in t for t in texts[False])  # the rest of R stays
+
+
 def test_deterministic(tok, robot_source, vl_source):
     cfg = SampleConfig(seed=7, vl_ratio=0.3)
     a = TrainingSampler([robot_source, vl_source], tok, cfg).sample(40)

@@ -43,6 +43,15 @@ def test_first_reason_and_fresh():
     assert f.reference == (0, 3) and 0 <= f.reference_frame <= 2 and not f.action_frozen
 
 
+def test_prefix_can_leave_the_scene_description_out():
+    f = by_case(draw(LH, 2))[Case.ACT_FRESH][0]
+    full, short = f.prefix_text(), f.prefix_text(keep_scene=False)
+    assert "Scene description:" in full and "Scene description:" not in short
+    assert short == "Instruction: " + LH.instruction + "\n" + f.context.with_(scene=None).render()
+    first = by_case(draw(LH, 2))[Case.FIRST_REASON][0]  # nothing reasoned yet: unchanged
+    assert first.prefix_text(keep_scene=False) == first.prefix_text()
+
+
 def test_reason_on_stale_and_act_on_stale():
     got = by_case(draw(LH, 21))
     assert set(got) == {Case.REASON, Case.ACT_STALE, Case.ACT_FRESH}

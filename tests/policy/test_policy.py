@@ -52,6 +52,19 @@ def test_algorithm1_forced_reasoning_then_chunks_every_n_steps():
     assert be.act_states[1][0, :, 0].tolist() == pytest.approx([x[0].item(), x[4].item(), x[5].item()])
 
 
+def test_prefix_leaves_the_scene_out_when_the_model_was_trained_without_it():
+    from types import SimpleNamespace
+
+    env, be = _env(), FakeBackend(chunk_value=0.01)
+    be.cfg = SimpleNamespace(context_scene=False)
+    td = env.rollout(6, OneTwoPolicy(be, PolicyConfig(replan_every=4), LAYOUT), break_when_any_done=False)
+    # R in the state keeps every field (it is what the model generated) ...
+    assert _reasoning(td["next"][-1]) == GOOD.render()
+    # ... the prefix after the reasoning step carries plan, history and next step, not the scene
+    assert be.prefixes[1].endswith(GOOD.with_(scene=None).render())
+    assert "Scene description" not in be.prefixes[1] and "Now I need to: Reach the goal." in be.prefixes[1]
+
+
 def test_human_text_is_appended_and_robot_question_reaches_the_human():
     env = _env(horizon=12)
     be = FakeBackend(

@@ -174,8 +174,13 @@ def test_task_supervision_overrides_reach_the_sampler():
     c = compose(["task=grounding_single", "+sample.supervision.grounding_pred_reasoning=0.2"])
     c = _sample_config(c, "reasoning", 0)
     assert c.supervision.grounding_pred_reasoning == 0.2
-    m = compose(["task=grounding_single", "+method.supervision.grounding_pred_reasoning=0.9",
-                 "+method.supervision.reasoning_dropout=0.3"])
+    m = compose(
+        [
+            "task=grounding_single",
+            "+method.supervision.grounding_pred_reasoning=0.9",
+            "+method.supervision.reasoning_dropout=0.3",
+        ]
+    )
     m = _sample_config(m, "reasoning", 0)
     assert m.supervision.grounding_pred_reasoning == 0.5 and m.supervision.reasoning_dropout == 0.3
 
@@ -208,3 +213,27 @@ def test_onetwovla_vl_reads_the_synthetic_shards_directly(hotpot_dataset, tmp_pa
     assert train_sources[0][2] == 0  # the robot dataset holds no vision-language episodes
     with pytest.raises(FileNotFoundError, match="method.vl.data .*missing"):
         train_from_recipe(compose([*args, f"method.vl.data={tmp_path / 'missing'}", f"root={tmp_path}/b"]))
+
+
+def test_context_scene_goes_from_the_sampler_into_the_model_config():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from onetwovla.data.tokenizer import OneTwoTokenizer
+    from onetwovla.train.recipe import _sample_config, model_config
+
+    scfg = _sample_config(compose(["+sample.context_scene=false"]), "reasoning", 0)
+    assert scfg.context_scene is False
+    tok = OneTwoTokenizer.build(["Instruction: Dip the beef."], vocab_size=300)
+    sampler = SimpleNamespace(
+        sources=[SimpleNamespace(images=np.zeros((1, 2, 8, 8, 3), np.uint8))],
+        max_objects=4,
+        object_dim=16,
+        proprio_dim=7,
+        action_dim=7,
+    )
+    assert model_config("tiny", tok, sampler, scfg).context_scene is False
+    assert model_config("tiny", tok, sampler, _sample_config(compose([]), "reasoning", 0)).context_scene
+    with pytest.raises(ValueError, match="sample.context_scene"):
+        model_config("tiny", tok, sampler, scfg, {"context_scene": True})
