@@ -24,6 +24,7 @@ sample:                                    # onetwovla.data.samples.SampleConfig
   action_horizon: 8                        # 0.4 s chunks at 20 Hz (authors: 16 with pi0)
   max_prefix_len: 192
   max_suffix_len: 160
+  context_scene: false                     # the prefix's R without its scene description (README, "Notes on choices")
 
 train:                                     # onetwovla.train.TrainConfig (CPU-sized; authors: TrainConfig.authors())
   steps: 3000
