@@ -223,8 +223,11 @@ def test_context_scene_goes_from_the_sampler_into_the_model_config():
     from onetwovla.data.tokenizer import OneTwoTokenizer
     from onetwovla.train.recipe import _sample_config, model_config
 
-    scfg = _sample_config(compose(["+sample.context_scene=false"]), "reasoning", 0)
-    assert scfg.context_scene is False
+    # the recipes leave the scene description out; sample.context_scene=true restores the paper's prefix
+    assert _sample_config(compose([]), "reasoning", 0).context_scene is False
+    scfg = _sample_config(compose(["sample.context_scene=false"]), "reasoning", 0)
+    paper = _sample_config(compose(["sample.context_scene=true"]), "reasoning", 0)
+    assert scfg.context_scene is False and paper.context_scene is True
     tok = OneTwoTokenizer.build(["Instruction: Dip the beef."], vocab_size=300)
     sampler = SimpleNamespace(
         sources=[SimpleNamespace(images=np.zeros((1, 2, 8, 8, 3), np.uint8))],
@@ -234,6 +237,6 @@ def test_context_scene_goes_from_the_sampler_into_the_model_config():
         action_dim=7,
     )
     assert model_config("tiny", tok, sampler, scfg).context_scene is False
-    assert model_config("tiny", tok, sampler, _sample_config(compose([]), "reasoning", 0)).context_scene
+    assert model_config("tiny", tok, sampler, paper).context_scene
     with pytest.raises(ValueError, match="sample.context_scene"):
         model_config("tiny", tok, sampler, scfg, {"context_scene": True})
