@@ -148,3 +148,43 @@ class Report:
         path.write_text("\n".join(self.lines) + "\n")
         print(f"\nwrote {path}", flush=True)
         return path
+
+
+# ------------------------------------------------------------------------- trained-policy episodes
+def load_policy(run: str, method: str, task: str, reasoner: str | None = None):
+    """The evaluator's policy and state layout for a trained run or checkpoint folder
+    (``reasoner``: System Two's run for ``method="dual_system"``)."""
+    from onetwovla.eval.recipe import build_policy
+
+    cfg = {
+        "method": {"name": method, "policy": {}, "reasoner_run": reasoner},
+        "task": {"name": task, "required_fields": None},
+        "run_dir": run,
+    }
+    policy, layout, _ = build_policy(cfg)
+    return policy, layout
+
+
+def policy_episodes(
+    policy, layout, task: str, seeds: Sequence[int], wrap: Callable, seed_torch: bool = False
+):
+    """Roll ``policy`` out for one episode per seed (one env, ``wrap(gym_env)`` around it; with
+    ``seed_torch`` the torch RNG is seeded with the episode seed) and yield the wrapper after each."""
+    import onetwovla.envs
+    from onetwovla.policy.env import make_env
+
+    holder: list = []
+
+    def keep(env):
+        holder[:] = [wrap(env)]
+        return holder[0]
+
+    for seed in seeds:
+        if seed_torch:
+            torch.manual_seed(seed)
+        env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed], gym_wrappers=[keep])
+        try:
+            env.rollout(holder[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
+            yield holder[0]
+        finally:
+            env.close()

@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, header_lines  # noqa: E402
+from bench_common import RESULTS_DIR, Report, header_lines, load_policy, policy_episodes  # noqa: E402
 
 SWAPS = {
     "top-left": "bottom-right",
@@ -111,42 +111,26 @@ class OracleReasoning:
 
 
 def run_mode(run: str, method: str, mode: str, task: str, seeds: list[int], kinds: tuple[str, ...]) -> dict:
-    import onetwovla.envs
-    from onetwovla.eval.recipe import build_policy
-    from onetwovla.policy.env import make_env
-
-    cfg = {
-        "method": {"name": method, "policy": {}},
-        "task": {"name": task, "required_fields": None},
-        "run_dir": run,
-    }
-    policy, layout, _ = build_policy(cfg)
+    policy, layout = load_policy(run, method, task)
     backend = policy.backend
-    oracle = (
-        OracleReasoning(backend, kinds, swap=mode == "swapped") if mode in ("oracle", "swapped") else None
-    )
-    if oracle is not None:
+    oracle = None
+    if mode in ("oracle", "swapped"):
+        oracle = OracleReasoning(backend, kinds, swap=mode == "swapped")
         backend.decide, backend.reason = oracle.decide, oracle.reason
-    probe: list[GraspProbe] = []
 
     def wrap(env):
-        probe[:] = [GraspProbe(env)]
+        probe = GraspProbe(env)
         if oracle is not None:
-            oracle.env, oracle.used = probe[0], 0
-        return probe[0]
+            oracle.env, oracle.used = probe, 0
+        return probe
 
     success, grasps, empty, first = 0, 0, 0, []
-    for seed in seeds:
-        torch.manual_seed(seed)
-        env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed], gym_wrappers=[wrap])
-        env.rollout(probe[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
-        success += int(bool(probe[0].unwrapped.success))
-        closes = probe[0].closes
-        grasps += sum(ok for ok, _ in closes)
-        empty += sum(not ok for ok, _ in closes)
-        if closes:
-            first.append(float(np.hypot(*closes[0][1][:2])))
-        env.close()
+    for probe in policy_episodes(policy, layout, task, seeds, wrap, seed_torch=True):
+        success += int(bool(probe.unwrapped.success))
+        grasps += sum(ok for ok, _ in probe.closes)
+        empty += sum(not ok for ok, _ in probe.closes)
+        if probe.closes:
+            first.append(float(np.hypot(*probe.closes[0][1][:2])))
     return {
         "success": success,
         "episodes": len(seeds),
@@ -170,15 +154,16 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]
     kinds = tuple(k for k in args.kinds.split(",") if k)
-    lines = header_lines("Closed loop with the policy's own reasoning vs the simulator's")
-    lines += [
+    rep = Report("reasoning_oracle", args.out_dir)
+    rep.add(
+        *header_lines("Closed loop with the policy's own reasoning vs the simulator's"),
         "",
         f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}; "
         f"oracle reasoning points: {', '.join(kinds)}",
         "",
         "| method | run | reasoning | success | grasps | empty closes | first close, median xy offset (cm) |",
         "|---|---|---|---|---|---|---|",
-    ]
+    )
     for spec in args.runs:
         method, sep, run = spec.partition("=")
         if not sep or method not in ("onetwovla", "flat"):
@@ -188,16 +173,11 @@ def main() -> None:
             if mode not in ("generated", "oracle", "swapped", "flat"):
                 p.error(f"unknown mode {mode!r}")
             r = run_mode(run, method, mode, args.task, seeds, kinds)
-            lines.append(
+            rep.add(
                 f"| {method} | {run} | {mode} | {r['success']}/{r['episodes']} | {r['grasps']} "
                 f"| {r['empty']} | {r['first_close_cm']:.1f} |"
             )
-            print(lines[-1], flush=True)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    out = args.out_dir / "reasoning_oracle.md"
-    out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {out}")
+    rep.write()
 
 
 if __name__ == "__main__":

@@ -32,7 +32,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, header_lines  # noqa: E402
+from bench_common import (  # noqa: E402
+    RESULTS_DIR,
+    Report,
+    header_lines,
+    load_policy,
+    policy_episodes,
+)
 
 
 def chunk_errors(
@@ -40,17 +46,9 @@ def chunk_errors(
 ) -> np.ndarray:
     """End-point errors (m) of every chunk the policy proposes along expert-driven episodes
     (``reasoner``: System Two's run folder for ``method="dual_system"``)."""
-    import onetwovla.envs
     from onetwovla.eval.expert import ExpertDriven
-    from onetwovla.eval.recipe import build_policy
-    from onetwovla.policy.env import make_env
 
-    cfg = {
-        "method": {"name": method, "policy": {}, "reasoner_run": reasoner},
-        "task": {"name": task, "required_fields": None},
-        "run_dir": run,
-    }
-    policy, layout, _ = build_policy(cfg)
+    policy, layout = load_policy(run, method, task, reasoner)
     backend = policy.backend
     act, horizon = backend.act, backend.action_horizon
     expert: list[ExpertDriven] = []
@@ -65,20 +63,17 @@ def chunk_errors(
 
     def wrap(env):
         expert[:] = [ExpertDriven(env)]
+        proposed.clear()
         return expert[0]
 
     backend.act = recording_act
     errors: list[float] = []
     try:
-        for seed in seeds:
-            proposed.clear()
-            env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed], gym_wrappers=[wrap])
-            env.rollout(expert[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
-            done = np.asarray(expert[0].actions)
+        for driven in policy_episodes(policy, layout, task, seeds, wrap):
+            done = np.asarray(driven.actions)
             for t, end in proposed:
                 if t + horizon <= len(done):
                     errors.append(float(np.linalg.norm(end - done[t : t + horizon, :3].sum(0))))
-            env.close()
     finally:
         backend.act = act
     return np.asarray(errors)
@@ -98,15 +93,16 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]
-    lines = header_lines("Teacher-forced action precision")
-    lines += [
+    rep = Report("teacher_forced", args.out_dir)
+    rep.add(
+        *header_lines("Teacher-forced action precision"),
         "",
         f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}, the scripted expert drives the robot;"
         f" action-token position shift {args.position_shift}",
         "",
         "| method | run | chunks | median error (cm) | mean (cm) | 90th percentile (cm) |",
         "|---|---|---|---|---|---|",
-    ]
+    )
     for spec in args.runs:
         method, sep, run = spec.partition("=")
         if not sep:
@@ -114,13 +110,8 @@ def main() -> None:
         torch.manual_seed(args.seed)  # the flow noise: every run draws the same
         e = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner) * 100
         stats = f"{np.median(e):.2f} | {e.mean():.2f} | {np.percentile(e, 90):.2f}"
-        lines.append(f"| {method} | {run} | {len(e)} | {stats} |")
-        print(lines[-1], flush=True)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    out = args.out_dir / "teacher_forced.md"
-    out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {out}")
+        rep.add(f"| {method} | {run} | {len(e)} | {stats} |")
+    rep.write()
 
 
 if __name__ == "__main__":
