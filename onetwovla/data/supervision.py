@@ -15,7 +15,8 @@ Reasoning interval ``[s, e)`` (R = reasoning in force, R_hat = updated reasoning
 Acting interval: ``[BOA]`` + actions given R (``ACT``); where an outdated R' is annotated, with
   p = 0.4 -> 0 linearly, only ``[BOR]`` is supervised given R' (``OUTDATED_BOR``).
 Robot question (0.2 / 0.2 / 0.2 / 0.4): R -> ``[BOR]`` + R_hat with the question (``QUESTION_ASK``);
-  R_hat -> ``[BOA]`` + frozen actions while waiting (``QUESTION_WAIT``); answer in the prefix ->
+  R_hat and the question in the dialogue -> ``[BOA]`` + frozen actions while waiting
+  (``QUESTION_WAIT``: the prefix the deployed policy holds once it has spoken); answer in the prefix ->
   ``[BOR]`` + reasoning after the answer (``QUESTION_REASON``); that reasoning -> ``[BOA]`` + actions
   (``QUESTION_ACT``).
 Human intervention (0.3 / 0.4 / 0.3): R -> actions (``INTERVENTION_BEFORE``); utterance in the prefix
@@ -282,7 +283,11 @@ def sample_spec(
         if case == 0:
             return ctx.spec(Case.QUESTION_ASK, cfg, rng, iv.reasoning, keys.BOR, iv.updated, False, here)
         if case == 1:
-            return ctx.spec(Case.QUESTION_WAIT, cfg, rng, iv.updated, keys.BOA, None, True, here, frozen=True)
+            # the robot has said its question (the policy appends it to the dialogue as it speaks)
+            asked = (*iv.interaction, robot_line(q.question))
+            return ctx.spec(
+                Case.QUESTION_WAIT, cfg, rng, iv.updated, keys.BOA, None, True, here, frozen=True, interaction=asked
+            )
         if case == 2:
             return ctx.spec(
                 Case.QUESTION_REASON,

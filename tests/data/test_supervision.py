@@ -102,6 +102,11 @@ def test_question_cases():
     assert ask.context == iv.reasoning and ask.reasoning_target.robot_question == iv.question.question
     assert ask.decision == keys.BOR and ask.reference == (22, 23)
     assert wait.context == iv.updated and wait.action_frozen and wait.decision == keys.BOA
+    # before asking, the dialogue holds the human's request only; while waiting, the robot's question
+    # too (the policy appends it as it speaks), and not yet the answer
+    assert ask.interaction == iv.interaction
+    assert wait.interaction == (*iv.interaction, "Robot: " + iv.question.question)
+    assert "Human: The green one." not in wait.prefix_text()
     assert rea.reasoning_target == iv.question.after_answer and rea.decision == keys.BOR
     assert rea.interaction[-2:] == ("Robot: " + iv.question.question, "Human: " + iv.question.answer)
     assert "Human: The green one." in rea.prefix_text()

@@ -81,6 +81,9 @@ def test_human_text_is_appended_and_robot_question_reaches_the_human():
         decode_text(td["next", L.INTERACTION][-1, j], td["next", L.INTERACTION_LEN][-1, j]) for j in range(2)
     ]
     assert lines == ["Robot: Which goal?", "Human: Hurry up."]
+    # the query right after the question, before the human answers, holds the question: the
+    # prefix the sampler's QUESTION_WAIT case trains (tests/data/test_supervision.py)
+    assert "Robot: Which goal?\nScene description" in be.prefixes[1] and "Human:" not in be.prefixes[1]
     # the query after the human spoke (step 5) has both lines after the instruction
     assert "Robot: Which goal?\nHuman: Hurry up.\nScene description" in be.prefixes[-1]
 
