@@ -286,7 +286,16 @@ def sample_spec(
             # the robot has said its question (the policy appends it to the dialogue as it speaks)
             asked = (*iv.interaction, robot_line(q.question))
             return ctx.spec(
-                Case.QUESTION_WAIT, cfg, rng, iv.updated, keys.BOA, None, True, here, frozen=True, interaction=asked
+                Case.QUESTION_WAIT,
+                cfg,
+                rng,
+                iv.updated,
+                keys.BOA,
+                None,
+                True,
+                here,
+                frozen=True,
+                interaction=asked,
             )
         if case == 2:
             return ctx.spec(
