@@ -26,3 +26,4 @@ main: install
 
 lint: install
 	$(VENV)/bin/ruff check onetwovla tests benchmarks
+	$(VENV)/bin/ruff format --check onetwovla tests benchmarks

@@ -33,15 +33,27 @@ def main() -> None:
     ap.add_argument("--root", default="runs/open_world")
     ap.add_argument("--episodes", type=int, default=300, help="robot demonstrations (seen_robot targets)")
     ap.add_argument("--vl-samples", type=int, default=4000, help="synthetic images (the paper: 16,000)")
-    ap.add_argument("--grounding-fraction", type=float, default=1.0,
-                    help="share of grounding images (paper: 0.375; all of them by default on a CPU)")
+    ap.add_argument(
+        "--grounding-fraction",
+        type=float,
+        default=1.0,
+        help="share of grounding images (paper: 0.375; all of them by default on a CPU)",
+    )
     ap.add_argument("--vl-ratio", type=float, default=0.3)
     ap.add_argument("--steps", type=int, default=50_000, help="at most this many optimizer steps per method")
-    ap.add_argument("--train-minutes", type=float, default=12.0,
-                    help="wall time of each training run (the step count is sized to it)")
+    ap.add_argument(
+        "--train-minutes",
+        type=float,
+        default=12.0,
+        help="wall time of each training run (the step count is sized to it)",
+    )
     ap.add_argument("--eval-episodes", type=int, default=20)
-    ap.add_argument("--grounding-pred-reasoning", type=float, default=0.5,
-                    help="P([BOR] + reasoning) in robot grounding intervals, the same for both methods")
+    ap.add_argument(
+        "--grounding-pred-reasoning",
+        type=float,
+        default=0.5,
+        help="P([BOR] + reasoning) in robot grounding intervals, the same for both methods",
+    )
     ap.add_argument("--parallel", type=int, default=2)
     ap.add_argument("--skip-train", action="store_true")
     args = ap.parse_args()
@@ -52,36 +64,92 @@ def main() -> None:
     logs = root / "logs"
 
     if not (robot / "collect.json").exists() or not (robot / "meta" / "info.json").exists():
-        run_jobs([[py, str(cli / "collect.py"), "task=GroundingOpenWorld", f"episodes={args.episodes}",
-                   f"root={robot}", "seed=0", "workers=2"]], [logs / "collect.log"], 1, "collection")
+        run_jobs(
+            [
+                [
+                    py,
+                    str(cli / "collect.py"),
+                    "task=GroundingOpenWorld",
+                    f"episodes={args.episodes}",
+                    f"root={robot}",
+                    "seed=0",
+                    "workers=2",
+                ]
+            ],
+            [logs / "collect.log"],
+            1,
+            "collection",
+        )
     if not (vl / "meta.json").exists() or len(list(vl.glob("shard-*.jsonl"))) == 0:
-        run_jobs([[py, str(cli / "synth_vl.py"), f"root={vl}", f"num_samples={args.vl_samples}",
-                   f"grounding_fraction={args.grounding_fraction}", "seed=0"]],
-                 [logs / "synth_vl.log"], 1, "vision-language synthesis")
+        run_jobs(
+            [
+                [
+                    py,
+                    str(cli / "synth_vl.py"),
+                    f"root={vl}",
+                    f"num_samples={args.vl_samples}",
+                    f"grounding_fraction={args.grounding_fraction}",
+                    "seed=0",
+                ]
+            ],
+            [logs / "synth_vl.log"],
+            1,
+            "vision-language synthesis",
+        )
 
-    common = ["task=grounding_open_world", f"root={root}", "threads=1",
-              f"+sample.supervision.grounding_pred_reasoning={args.grounding_pred_reasoning}"]
-    data = {"onetwovla": [f"task.dataset={robot}"],  # the trainer reads the VL shards directly
-            "onetwovla_vl": [f"task.dataset={robot}", f"method.vl.data={vl}",
-                             f"sample.vl_ratio={args.vl_ratio}"]}
+    common = [
+        "task=grounding_open_world",
+        f"root={root}",
+        "threads=1",
+        f"+sample.supervision.grounding_pred_reasoning={args.grounding_pred_reasoning}",
+    ]
+    data = {
+        "onetwovla": [f"task.dataset={robot}"],  # the trainer reads the VL shards directly
+        "onetwovla_vl": [f"task.dataset={robot}", f"method.vl.data={vl}", f"sample.vl_ratio={args.vl_ratio}"],
+    }
     budget = args.train_minutes * 60
     if not args.skip_train:
         run_jobs(
-            [[py, str(cli / "train.py"), *common, f"method={m}", *data[m],
-              f"train.steps={args.steps}", f"train.time_budget_s={budget}",
-              f"train.time_limit_s={budget * 1.1}"]
-             for m in METHODS],
-            [logs / f"train_{m}.log" for m in METHODS], args.parallel, "training")
+            [
+                [
+                    py,
+                    str(cli / "train.py"),
+                    *common,
+                    f"method={m}",
+                    *data[m],
+                    f"train.steps={args.steps}",
+                    f"train.time_budget_s={budget}",
+                    f"train.time_limit_s={budget * 1.1}",
+                ]
+                for m in METHODS
+            ],
+            [logs / f"train_{m}.log" for m in METHODS],
+            args.parallel,
+            "training",
+        )
 
     import shutil
 
     # the evaluator writes to <run_dir>/eval: one split at a time, both methods side by side
     for split in SPLITS:
         run_jobs(
-            [[py, str(cli / "evaluate.py"), *common, f"method={m}", *data[m],
-              f"eval.episodes={args.eval_episodes}", "eval.videos=0",
-              f"+task.eval_env_kwargs.target_splits=[{split}]"] for m in METHODS],
-            [logs / f"eval_{m}_{split}.log" for m in METHODS], args.parallel, "evaluation")
+            [
+                [
+                    py,
+                    str(cli / "evaluate.py"),
+                    *common,
+                    f"method={m}",
+                    *data[m],
+                    f"eval.episodes={args.eval_episodes}",
+                    "eval.videos=0",
+                    f"+task.eval_env_kwargs.target_splits=[{split}]",
+                ]
+                for m in METHODS
+            ],
+            [logs / f"eval_{m}_{split}.log" for m in METHODS],
+            args.parallel,
+            "evaluation",
+        )
         for m in METHODS:
             dest = root / "eval" / m / split
             if dest.exists():
@@ -106,8 +174,13 @@ def main() -> None:
     (root / "open_world.json").write_text(json.dumps(table, indent=1, default=str))
     print("end-to-end success (target lifted):\n" + md)
     runs = [f"--run={m}={root / 'grounding_open_world' / m}" for m in METHODS]
-    probe = [py, str(Path(__file__).parent / "open_world_reasoning.py"), *runs, "--scenes=100",
-             f"--out={root / 'open_world_reasoning.json'}"]
+    probe = [
+        py,
+        str(Path(__file__).parent / "open_world_reasoning.py"),
+        *runs,
+        "--scenes=100",
+        f"--out={root / 'open_world_reasoning.json'}",
+    ]
     run_jobs([probe], [logs / "reasoning_probe.log"], 1, "reasoning probe")
     from open_world_reasoning import markdown  # the script next to this one
 

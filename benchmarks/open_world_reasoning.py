@@ -74,8 +74,13 @@ def probe(model_dir, split: str, scenes: int, seed_base: int, batch: int = 25) -
             flush()
     flush()
     env.close()
-    return {"grounded": hits, "scenes": scenes, "rate": hits / scenes,
-            "by_type": {t: f"{a}/{b}" for t, (a, b) in sorted(by_type.items())}, "examples": examples}
+    return {
+        "grounded": hits,
+        "scenes": scenes,
+        "rate": hits / scenes,
+        "by_type": {t: f"{a}/{b}" for t, (a, b) in sorted(by_type.items())},
+        "examples": examples,
+    }
 
 
 def markdown(table: dict) -> str:

@@ -71,8 +71,16 @@ def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
 
 def _method_cmd(module: str, task_id: str, method: str, root: Path, *options: str) -> list[str]:
     """A package CLI for one (task, method) under ``root``, with one torch thread."""
-    return [sys.executable, "-m", module, f"task={task_id}", f"method={method}", f"root={root}", "threads=1",
-            *options]
+    return [
+        sys.executable,
+        "-m",
+        module,
+        f"task={task_id}",
+        f"method={method}",
+        f"root={root}",
+        "threads=1",
+        *options,
+    ]
 
 
 def train_cmd(
@@ -80,8 +88,14 @@ def train_cmd(
 ) -> list[str]:
     """``onetwovla-train`` sized to ``budget_s`` of wall time (stopped at 1.1x)."""
     return _method_cmd(
-        "onetwovla.cli.train", task_id, method, root, f"model.size={model_size}",
-        f"train.time_budget_s={budget_s}", f"train.time_limit_s={budget_s * 1.1}", *overrides,
+        "onetwovla.cli.train",
+        task_id,
+        method,
+        root,
+        f"model.size={model_size}",
+        f"train.time_budget_s={budget_s}",
+        f"train.time_limit_s={budget_s * 1.1}",
+        *overrides,
     )
 
 
@@ -90,6 +104,11 @@ def eval_cmd(
 ) -> list[str]:
     """``onetwovla-eval`` on ``episodes`` held-out episodes."""
     return _method_cmd(
-        "onetwovla.cli.evaluate", task_id, method, root, f"eval.episodes={episodes}",
-        f"eval.videos={videos}", *overrides,
+        "onetwovla.cli.evaluate",
+        task_id,
+        method,
+        root,
+        f"eval.episodes={episodes}",
+        f"eval.videos={videos}",
+        *overrides,
     )

@@ -48,8 +48,11 @@ def merge_into_dataset(
     anns = vl.annotations
     robot = DemoDataset(robot_root) if robot_root is not None else None
     if robot is not None:
-        feats = {k: {**v, "shape": tuple(v["shape"])} for k, v in robot.features.items()
-                 if k.startswith("observation.") or k == "action"}
+        feats = {
+            k: {**v, "shape": tuple(v["shape"])}
+            for k, v in robot.features.items()
+            if k.startswith("observation.") or k == "action"
+        }
         obj = feats.get("observation.objects")
         if obj is not None and tuple(obj["shape"]) != tuple(arrays["objects"].shape[1:]):
             raise ValueError(
@@ -66,8 +69,11 @@ def merge_into_dataset(
     else:
         from onetwovla.data.storage import demo_features
 
-        feats = demo_features(int(arrays["images"].shape[2]), max_objects=int(arrays["objects"].shape[1]),
-                              object_dim=int(arrays["objects"].shape[2]))
+        feats = demo_features(
+            int(arrays["images"].shape[2]),
+            max_objects=int(arrays["objects"].shape[1]),
+            object_dim=int(arrays["objects"].shape[2]),
+        )
         fps = 20
     proprio_dim = int(feats["observation.proprio"]["shape"][0])
     action_dim = int(feats["action"]["shape"][0])
@@ -95,9 +101,12 @@ def merge_into_dataset(
             iv = ann.intervals[0]
             ann = dataclasses.replace(ann, num_frames=t, intervals=(dataclasses.replace(iv, end=t),))
             w.add_episode(
-                {"images": np.repeat(arrays["images"][i : i + 1], t, axis=0),
-                 "objects": np.repeat(arrays["objects"][i : i + 1], t, axis=0),
-                 "proprio": zeros_p, "action": zeros_a},
+                {
+                    "images": np.repeat(arrays["images"][i : i + 1], t, axis=0),
+                    "objects": np.repeat(arrays["objects"][i : i + 1], t, axis=0),
+                    "proprio": zeros_p,
+                    "action": zeros_a,
+                },
                 ann,
                 task=ann.instruction,
             )

@@ -17,7 +17,10 @@ import pytest
 )
 def test_entry_point_composes_its_recipe(module, args, expected, tmp_path):
     res = subprocess.run(
-        [sys.executable, "-m", module, "--cfg", "job", *args], capture_output=True, text=True, timeout=120,
+        [sys.executable, "-m", module, "--cfg", "job", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
         cwd=tmp_path,  # away from the source tree: imports go through the installed package
     )
     assert res.returncode == 0, res.stderr[-2000:]
@@ -35,7 +38,11 @@ def test_job_commands_compose_in_their_clis(tmp_path):
         "name": "Hotpot",
         "dataset": str(tmp_path / "data"),
         "collect": {
-            "episodes": 100, "seed": 7, "failures": 0.5, "interaction": 0.0, "env": {"food_miss_prob": 0.3}
+            "episodes": 100,
+            "seed": 7,
+            "failures": 0.5,
+            "interaction": 0.0,
+            "env": {"food_miss_prob": 0.3},
         },
     }
     cmds = {

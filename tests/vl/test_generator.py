@@ -162,5 +162,12 @@ def test_cli_writes_and_resumes(tmp_path):
     again = run(cfg)
     assert again["written"] == 0 and again["skipped"] == 6
     with pytest.raises(ValueError, match="merge_with"):
-        run(SynthVLConfig(root=str(tmp_path / "vl"), num_samples=6, image_size=16, shard_size=4,
-                          merged=str(tmp_path / "m")))
+        run(
+            SynthVLConfig(
+                root=str(tmp_path / "vl"),
+                num_samples=6,
+                image_size=16,
+                shard_size=4,
+                merged=str(tmp_path / "m"),
+            )
+        )
