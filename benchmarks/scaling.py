@@ -99,7 +99,8 @@ def reason_call(model: OneTwoVLA, td, n: int, use_cache: bool):
 
 
 def ours_train_call(model: OneTwoVLA, td):
-    loss_fn = OneTwoVLALoss(model)
+    # one joint pass: the sweep measures the model's cost per token, not the trainer's batch split
+    loss_fn = OneTwoVLALoss(model, split_passes=False)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4, betas=(0.9, 0.95), weight_decay=1e-4)
 
     def run():

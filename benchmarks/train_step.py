@@ -1,10 +1,12 @@
-"""Time of one training step of the tiny model, with the trainer's optimizer and EMA update against
-their per-tensor forms (``torch.optim.AdamW`` default loop, one ``lerp_`` per parameter).
+"""Time of one training step of the tiny model: the trainer's optimizer and EMA update against
+their per-tensor forms (``torch.optim.AdamW`` default loop, one ``lerp_`` per parameter), and the
+trainer's loss in two passes (samples that supervise reasoning text, and the others with their
+suffix cut to the decision token) against one joint pass over the batch padded to its longest text.
 
 A step is what ``onetwovla.train.Trainer`` does per batch: loss forward, backward, gradient
 clipping, AdamW step, EMA update. The batches come from Hotpot expert episodes (collected into a
 temporary folder unless ``--dataset`` names a collected one) with the training recipe's tokenizer,
-so sequence lengths are the main job's. Both variants train identical copies of the model on the
+so sequence lengths are the main job's. All variants train identical copies of the model on the
 same batches, round-robin, so the ratio is paired per round.
 
     MUJOCO_GL=egl python benchmarks/train_step.py [--method onetwovla|flat] [--batch-size 16] [--dataset DIR]
@@ -21,6 +23,7 @@ from pathlib import Path
 import torch
 from bench_common import fmt_ms, fmt_ratio, header_lines, md_table, time_rounds
 
+from onetwovla.data import keys
 from onetwovla.data.samples import FrameSource, SampleConfig, TrainingSampler
 from onetwovla.data.supervision import SupervisionConfig
 from onetwovla.modules import OneTwoVLA, OneTwoVLALoss
@@ -39,8 +42,8 @@ class _PerParamEMA(EMA):
                 self.shadow[name].lerp_(p.detach(), 1.0 - self.decay)
 
 
-def step_fn(model, batches, fused: bool):
-    loss = OneTwoVLALoss(model)
+def step_fn(model, batches, fused: bool, split: bool):
+    loss = OneTwoVLALoss(model, split_passes=split)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused else {}))
     ema = EMA(model, 0.99) if fused else _PerParamEMA(model, 0.99)
@@ -61,7 +64,8 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--method", choices=("onetwovla", "flat"), default="onetwovla")
     p.add_argument("--batch-size", type=int, default=16, help="the main job's batch")
-    p.add_argument("--repeats", type=int, default=40)
+    p.add_argument("--repeats", type=int, default=48, help="rounds (two cycles of the batches)")
+    p.add_argument("--batches", type=int, default=24, help="distinct batches, cycled")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--dataset", default=None, help="a collected dataset (default: 20 Hotpot episodes)")
     args = p.parse_args(argv)
@@ -79,20 +83,39 @@ def main(argv: list[str] | None = None) -> None:
     robot = FrameSource.from_dataset(args.dataset)
     tok = build_tokenizer("phrase", corpus(robot.annotations), 1024)
     mode = "reasoning" if args.method == "onetwovla" else "instruction"
-    scfg = SampleConfig(seed=0, supervision=SupervisionConfig(prefix_mode=mode))
+    # the recipes' sampling: R in the prefix without its scene description
+    scfg = SampleConfig(seed=0, context_scene=False, supervision=SupervisionConfig(prefix_mode=mode))
     sampler = TrainingSampler([robot], tok, scfg)
-    batches = [sampler.sample(args.batch_size) for _ in range(8)]
+    batches = [sampler.sample(args.batch_size) for _ in range(args.batches)]
     base = OneTwoVLA(model_config("tiny", tok, sampler, scfg))
     base.set_normalization(sampler.stats())
     fns = {
-        "per-tensor AdamW, per-parameter EMA": step_fn(copy.deepcopy(base), batches, fused=False),
-        "fused AdamW, multi-tensor EMA (trainer)": step_fn(copy.deepcopy(base), batches, fused=True),
+        "per-tensor AdamW, per-parameter EMA, one joint pass": step_fn(
+            copy.deepcopy(base), batches, fused=False, split=False
+        ),
+        "fused AdamW, multi-tensor EMA, one joint pass": step_fn(
+            copy.deepcopy(base), batches, fused=True, split=False
+        ),
+        "fused AdamW, multi-tensor EMA, reasoning and action samples in two passes (trainer)": step_fn(
+            copy.deepcopy(base), batches, fused=True, split=True
+        ),
     }
     times = time_rounds(fns, args.repeats, warmup=3)
-    old, new = times.values()
+    old, joint, new = times.values()
+    n_text = sum(int(b[keys.REASONING_MASK][:, 1:].any(-1).sum()) for b in batches)
+    suffix = sum(b[keys.SUFFIX_TOKENS].shape[1] for b in batches) / len(batches)
     lines = header_lines(f"training step, tiny {args.method}, batch {args.batch_size}, {args.dataset}")
+    lines.append(
+        f"- {len(batches)} batches: {n_text} of {len(batches) * args.batch_size} samples supervise "
+        f"reasoning text; mean batch suffix length {suffix:.1f} tokens"
+    )
     rows = [[k, fmt_ms(v)] for k, v in times.items()]
-    rows.append(["ratio trainer / per-tensor", fmt_ratio(new, old)])
+    rows.append(["ratio fused / per-tensor (one joint pass)", fmt_ratio(joint, old)])
+    rows.append(["ratio two passes / one joint pass (fused)", fmt_ratio(new, joint)])
+    # batches differ (about half hold no reasoning sample): the ratio of total times is the throughput's
+    total = f"{sum(new) / sum(joint):.2f}x"
+    rows.append(["ratio of total time over all rounds, two passes / one joint pass", total])
+    rows.append(["ratio trainer / per-tensor, one joint pass", fmt_ratio(new, old)])
     lines += ["", *md_table(["variant", "ms per step, median (IQR)"], rows)]
     print("\n".join(lines))
     if tmp is not None:

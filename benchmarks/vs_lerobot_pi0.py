@@ -495,11 +495,14 @@ def main(argv: list[str] | None = None) -> None:
     tdM, _ = make_inputs(cfg, tok, args.batch_size, args.text_len, mixed=True, seed=2)
     ours.train()
     theirs.train()
-    loss_ours = OneTwoVLALoss(ours)
+    # one joint pass over the tensors as given (the same tensors LeRobot gets); the trainer's split
+    # into reasoning and action passes is timed on the mixed batch separately
+    loss_ours = OneTwoVLALoss(ours, split_passes=False)
+    loss_split = OneTwoVLALoss(ours)
 
-    def ours_loss(td):
+    def ours_loss(td, loss=loss_ours):
         def f():
-            out = loss_ours(td)
+            out = loss(td)
             return out["loss_decision"] + out["loss_reasoning"] + out["loss_flow"]
 
         return f
@@ -510,6 +513,9 @@ def main(argv: list[str] | None = None) -> None:
         "theirs": train_step(theirs.parameters(), lambda: theirs.forward(bB)[0]),
         f"ours ({trimmed_train})": train_step(ours.parameters(), ours_loss(trim_text(tdB))),
         "ours (mixed [BOR]/[BOA] batch, trimmed)": train_step(ours.parameters(), ours_loss(trim_text(tdM))),
+        "ours (mixed batch, reasoning and action samples in two passes, as the trainer runs)": train_step(
+            ours.parameters(), ours_loss(trim_text(tdM), loss_split)
+        ),
     }
     train = time_rounds(train_fns, max(3, args.repeats // 3), warmup=1)
     train_flops = {k: count_flops(fn) for k, fn in train_fns.items()}

@@ -1,7 +1,9 @@
 """Training loss of OneTwoVLA (paper Sec. 3.1 and Appendix "Robot Data Intervals").
 
-One forward pass of :class:`~onetwovla.modules.model.OneTwoVLA` gives three terms, each masked per
-sample as the training-sample spec says:
+The forward of :class:`~onetwovla.modules.model.OneTwoVLA` gives three terms, each masked per
+sample as the training-sample spec says (by default in two passes, one over the samples that
+supervise reasoning text and one over the rest with their suffix cut to the decision token: the
+same terms as one joint pass, see ``OneTwoVLALoss.forward``):
 
 * ``loss_decision`` - cross-entropy of ``[BOA]`` vs ``[BOR]`` at [EOP] over samples whose
   ``target.decision`` is not ``IGNORE`` (case (c) of the appendix leaves it unsupervised).
@@ -48,6 +50,8 @@ class OneTwoVLALoss(LossModule):
         model: the OneTwoVLA model.
         decision_weight, reasoning_weight, flow_weight: multipliers of the three terms (the public
             code weights text and flow 1:1).
+        split_passes: run reasoning-text samples and the other samples as two model passes (the
+            same loss, less padding; ``method.loss.split_passes=false`` in the recipes for one pass).
     """
 
     @dataclass
@@ -70,12 +74,14 @@ class OneTwoVLALoss(LossModule):
         decision_weight: float = 1.0,
         reasoning_weight: float = 1.0,
         flow_weight: float = 1.0,
+        split_passes: bool = True,
     ) -> None:
         super().__init__()
         self.model = model
         self.decision_weight = float(decision_weight)
         self.reasoning_weight = float(reasoning_weight)
         self.flow_weight = float(flow_weight)
+        self.split_passes = bool(split_passes)
 
     def _get(self, td: TensorDictBase, name: str) -> torch.Tensor:
         key = getattr(self.tensor_keys, name)
@@ -84,11 +90,49 @@ class OneTwoVLALoss(LossModule):
         return td.get(key)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        out = self.model(tensordict)
-        return self.loss_from_outputs(tensordict, out)
+        """Loss terms of one batch.
+
+        With ``split_passes`` (the default) the samples that supervise reasoning text run as one
+        model pass and the others as a second pass with their suffix cut to the decision token:
+        nothing in the loss reads an unsupervised suffix token (the action tokens neither attend to
+        the suffix nor take positions from it, the decision is read at [EOP]), so the terms are the
+        same as one joint pass, while action samples stop paying for the batch's longest reasoning
+        (``benchmarks/train_step.py``). The flow noise and times are drawn for the whole batch
+        first, in the order the joint pass draws them, so both give the same numbers for a seed."""
+        td = tensordict
+        if not self.split_passes:
+            return self.loss_from_outputs(td, self.model(td))
+        text = self._text_samples(td)
+        noise = time = None
+        if keys.ACTION in td.keys():
+            action = td.get(keys.ACTION)
+            noise = torch.randn(action.shape, dtype=torch.float32, device=action.device)
+            time = self.model.flow.sample_time(action.shape[0], action.device)
+        stats = []
+        for sel, keep_text in ((text, True), (~text, False)):
+            if not bool(sel.any()):
+                continue
+            part = _trim_text(td[sel], self.tensor_keys, keep_text)
+            kwargs = {}
+            if noise is not None:
+                if keys.ACTION_MASK in part.keys() and not bool(part.get(keys.ACTION_MASK).any()):
+                    part = part.exclude(keys.ACTION)  # no sample of this pass supervises actions
+                else:
+                    kwargs = {"noise": noise[sel], "time": time[sel]}
+            stats.append(self._per_sample(part, self.model(part, **kwargs)))
+        return self._reduce({k: _cat([s[k] for s in stats]) for k in stats[0]})
+
+    def _text_samples(self, td: TensorDictBase) -> torch.Tensor:
+        """(B,) True where the sample supervises at least one reasoning token."""
+        r_mask = self._get(td, "reasoning_mask").bool() & self._get(td, "suffix_mask").bool()
+        return r_mask[:, 1:].any(-1)
 
     def loss_from_outputs(self, td: TensorDictBase, out: TensorDictBase) -> TensorDict:
         """The loss terms from a batch and the model's training-forward outputs."""
+        return self._reduce(self._per_sample(td, out))
+
+    def _per_sample(self, td: TensorDictBase, out: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Per-sample terms and masks of one model pass (``_reduce`` turns them into the losses)."""
         # --- decision: 2-way cross-entropy at [EOP]
         logits = out.get(OUT_DECISION_LOGITS)  # (B, 2)
         target = self._get(td, "decision").long()  # (B,)
@@ -96,7 +140,6 @@ class OneTwoVLALoss(LossModule):
         if bool(((target != keys.IGNORE) & (target != keys.BOA) & (target != keys.BOR)).any()):
             raise ValueError(f"{self.tensor_keys.decision}: labels must be BOA=0, BOR=1 or IGNORE=-1")
         ce = F.cross_entropy(logits.float(), target.clamp_min(0), reduction="none")
-        loss_decision = _masked_mean(ce, supervised)
         correct = (logits.argmax(-1) == target) & supervised
 
         # --- reasoning: next-token CE on supervised suffix positions only
@@ -114,38 +157,80 @@ class OneTwoVLALoss(LossModule):
             token_ce = token_ce.masked_scatter(sel, F.cross_entropy(tok_logits, tok_target, reduction="none"))
             token_ok = token_ok.masked_scatter(sel, tok_logits.argmax(-1) == tok_target)
         n_tok = sel.sum(-1)  # (B,)
-        per_sample = token_ce.sum(-1) / n_tok.clamp_min(1)
-        has_text = n_tok > 0
-        loss_reasoning = _masked_mean(per_sample, has_text)
-        if not bool(sel.any()):
-            loss_reasoning = loss_reasoning + 0.0 * hidden.sum()  # keep the graph
+        anchor = 0.0 * logits.sum() + 0.0 * hidden.sum()  # keeps a graph when a term has no samples
 
         # --- flow matching
-        result: dict[str, torch.Tensor] = {}
+        B = logits.shape[0]
+        flow = logits.new_zeros(B, dtype=torch.float32)
+        use = torch.zeros(B, dtype=torch.bool, device=logits.device)
         if OUT_FLOW_PRED in out.keys():
             pred, tgt = out.get(OUT_FLOW_PRED), out.get(OUT_FLOW_TARGET)
             is_pad = self._get(td, "action_is_pad").bool()
-            per, n_real = flow_loss_per_sample(pred.float(), tgt.float(), is_pad)
+            flow, n_real = flow_loss_per_sample(pred.float(), tgt.float(), is_pad)
             use = self._get(td, "action_mask").bool() & (n_real > 0)
-            loss_flow = _masked_mean(per, use)
-            if not bool(use.any()):
-                loss_flow = loss_flow + 0.0 * pred.sum()
-            result["flow_samples"] = use.sum()
-        else:
-            loss_flow = logits.new_zeros(()) + 0.0 * logits.sum()
-            result["flow_samples"] = torch.zeros((), dtype=torch.long)
+            anchor = anchor + 0.0 * pred.sum()
+        return {
+            "ce": ce,
+            "supervised": supervised,
+            "correct": correct,
+            "reasoning": token_ce.sum(-1) / n_tok.clamp_min(1),
+            "n_tok": n_tok,
+            "tok_ok": token_ok.sum(-1),
+            "flow": flow,
+            "flow_use": use,
+            "anchor": anchor,
+        }
 
-        n_dec = supervised.sum()
-        result.update(
-            loss_decision=self.decision_weight * loss_decision,
-            loss_reasoning=self.reasoning_weight * loss_reasoning,
-            loss_flow=self.flow_weight * loss_flow,
-            decision_accuracy=(correct.sum() / n_dec.clamp_min(1)).detach().float(),
-            decision_count=n_dec,
-            reasoning_token_accuracy=(token_ok.sum() / n_tok.sum().clamp_min(1)).detach().float(),
-            reasoning_tokens=n_tok.sum(),
-            reasoning_samples=has_text.sum(),
-        )
+    def _reduce(self, s: dict[str, torch.Tensor]) -> TensorDict:
+        """Per-sample means, then means over the samples each term supervises."""
+        anchor = s["anchor"].sum()
+        loss_decision = _masked_mean(s["ce"], s["supervised"])
+        has_text = s["n_tok"] > 0
+        loss_reasoning = _masked_mean(s["reasoning"], has_text)
+        if not bool(has_text.any()):
+            loss_reasoning = loss_reasoning + anchor
+        loss_flow = _masked_mean(s["flow"], s["flow_use"])
+        if not bool(s["flow_use"].any()):
+            loss_flow = loss_flow + anchor
+        n_dec = s["supervised"].sum()
+        n_tok = s["n_tok"].sum()
+        result = {
+            "loss_decision": self.decision_weight * loss_decision,
+            "loss_reasoning": self.reasoning_weight * loss_reasoning,
+            "loss_flow": self.flow_weight * loss_flow,
+            "decision_accuracy": (s["correct"].sum() / n_dec.clamp_min(1)).detach().float(),
+            "decision_count": n_dec,
+            "reasoning_token_accuracy": (s["tok_ok"].sum() / n_tok.clamp_min(1)).detach().float(),
+            "reasoning_tokens": n_tok,
+            "reasoning_samples": has_text.sum(),
+            "flow_samples": s["flow_use"].sum(),
+        }
         return TensorDict(
             {k: v.detach() if not k.startswith("loss_") else v for k, v in result.items()}, batch_size=[]
         )
+
+
+def _cat(values: list[torch.Tensor]) -> torch.Tensor:
+    return torch.stack(values) if values[0].dim() == 0 else torch.cat(values)
+
+
+def _trim_text(td: TensorDictBase, tk, keep_text: bool) -> TensorDictBase:
+    """``td`` with its prefix cut after the last real token and its suffix after the last real token
+    (``keep_text``) or to the decision token alone."""
+    prefix_key = keys.PREFIX_MASK
+    cols = {}
+    if prefix_key in td.keys():
+        real = td.get(prefix_key).bool().any(0).nonzero()
+        lp = int(real[-1]) + 1 if len(real) else 1
+        cols[tk.prefix_tokens] = cols[prefix_key] = lp
+    s_mask = td.get(tk.suffix_mask).bool()
+    real = s_mask.any(0).nonzero()
+    ls = (int(real[-1]) + 1 if len(real) else 1) if keep_text else 1
+    for k in (tk.suffix_tokens, tk.suffix_mask, tk.reasoning_mask):
+        cols[k] = ls
+    out = td.clone(recurse=False)
+    for k, n in cols.items():
+        v = out.get(k)
+        if v.shape[1] > n:
+            out.set(k, v[:, :n])
+    return out

@@ -134,3 +134,45 @@ def test_batch_without_actions_gives_zero_flow(model, cfg):
         del td[k]
     res = OneTwoVLALoss(model)(td)
     assert res["loss_flow"].item() == 0.0 and res["flow_samples"] == 0
+
+
+def _mixed_batch(cfg, seed=0):
+    """Reasoning samples, action samples, and an action sample carrying unsupervised suffix text."""
+    td = cfg.fake_batch(6, seed=seed)  # even rows reason, odd rows act (the decision token alone)
+    td[keys.ACTION_MASK][4] = True  # row 4 supervises reasoning and actions
+    td[keys.SUFFIX_MASK][3, :5] = True  # row 3 acts and carries unsupervised suffix text
+    td[keys.DECISION][3] = keys.IGNORE
+    return td
+
+
+def test_split_passes_match_one_joint_pass(model, cfg):
+    """Reasoning and action samples in two passes give the joint pass's terms and gradients."""
+    td = _mixed_batch(cfg)
+    model.train()
+    results, grads = [], []
+    for split in (False, True):
+        model.zero_grad()
+        torch.manual_seed(3)  # the same flow noise and times for both
+        res = OneTwoVLALoss(model, split_passes=split)(td)
+        (res["loss_decision"] + res["loss_reasoning"] + res["loss_flow"]).backward()
+        results.append(res)
+        grads.append({n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None})
+    joint, split = results
+    assert joint["reasoning_samples"] == 3 and joint["flow_samples"] == 4 and joint["decision_count"] == 5
+    for k in joint.keys():
+        torch.testing.assert_close(split[k], joint[k], rtol=1e-5, atol=1e-6, msg=f"term {k}")
+    assert grads[0].keys() == grads[1].keys()
+    for n in grads[0]:
+        torch.testing.assert_close(grads[1][n], grads[0][n], rtol=1e-4, atol=1e-6, msg=f"grad {n}")
+
+
+def test_split_passes_with_one_kind_of_sample(model, cfg):
+    """A batch of action samples alone, or reasoning samples alone, takes the same path."""
+    for rows in ([1, 3, 5], [0, 2, 4]):
+        td = _mixed_batch(cfg)[torch.tensor(rows)]
+        torch.manual_seed(1)
+        joint = OneTwoVLALoss(model, split_passes=False)(td)
+        torch.manual_seed(1)
+        split = OneTwoVLALoss(model)(td)
+        for k in ("loss_decision", "loss_reasoning", "loss_flow", "flow_samples", "reasoning_samples"):
+            torch.testing.assert_close(split[k], joint[k], rtol=1e-5, atol=1e-6)
