@@ -125,6 +125,8 @@ class ParseResult:
     content: ReasoningContent
     missing: tuple[str, ...]
     problems: tuple[str, ...] = ()
+    truncated: bool = False
+    """The text went on past a repeated label and was read up to it (``parse(stop_at_repeat=True)``)."""
 
     @property
     def ok(self) -> bool:
@@ -209,13 +211,18 @@ class ReasoningContent:
         return self == ReasoningContent()
 
     @classmethod
-    def parse(cls, text: str, required: tuple[str, ...] = CORE_FIELDS) -> ParseResult:
+    def parse(
+        cls, text: str, required: tuple[str, ...] = CORE_FIELDS, stop_at_repeat: bool = False
+    ) -> ParseResult:
         """Read text in the layout of ``render``; never raises.
 
         Labels are matched case-insensitively at line starts; a line without a label continues the
         previous field (or ``free_text`` before any label). Inline layouts where all fields sit on
         one line (``"Scene description: ... Plan: 1. ..."``) are split at the labels too. Repeated
-        labels keep the first occurrence. ``required`` lists the fields reported as ``missing``.
+        labels keep the first occurrence and are reported as a problem; with ``stop_at_repeat`` the
+        first repeated label ends the text instead (generated reasoning that ran past its end
+        without an end token; ``ParseResult.truncated``). ``required`` lists the fields reported as
+        ``missing``.
         """
         problems: list[str] = []
         if not isinstance(text, str):
@@ -224,6 +231,7 @@ class ReasoningContent:
         values: dict[str, list[str]] = {}
         order: list[str] = []
         current = "free_text"
+        truncated = False
         for raw in text.splitlines():
             line = raw.strip()
             if not line:
@@ -231,6 +239,9 @@ class ReasoningContent:
             m = _LABEL_RE.match(line)
             if m is not None:
                 name = _name_of_label(m.group(1))
+                if name in values and stop_at_repeat:
+                    truncated = True
+                    break
                 if name in values:
                     problems.append(f"repeated field {name!r}: later occurrence ignored")
                     current = "_ignored"
@@ -269,7 +280,7 @@ class ReasoningContent:
             content = cls()
         present = set(values)
         missing = tuple(name for name in required if name not in present)
-        return ParseResult(content, missing, tuple(problems))
+        return ParseResult(content, missing, tuple(problems), truncated)
 
     # ------------------------------------------------------------------ dict form
     def to_dict(self) -> dict:

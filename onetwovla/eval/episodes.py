@@ -100,6 +100,8 @@ class EpisodeResult:
     reference_type: str | None = None
     num_reasoning: int = 0
     num_unparseable: int = 0
+    num_truncated: int = 0
+    """Generated reasoning that repeated a field label (no end token) and was read up to the repeat."""
     num_forced_act: int = 0
     reasoning_time_s: float = 0.0
     reasoning_wall_s: float = 0.0

@@ -244,6 +244,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         reference_type=REFERENCE_TYPES[ref] if ref >= 0 else None,
         num_reasoning=int(g(L.NUM_REASONING)),
         num_unparseable=int(g(L.NUM_UNPARSEABLE)),
+        num_truncated=int(g(L.NUM_TRUNCATED)),
         num_forced_act=int(g(L.NUM_FORCED_ACT)),
         reasoning_time_s=reasoning_time,
         reasoning_wall_s=float(g(L.REASONING_WALL)),

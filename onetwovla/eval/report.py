@@ -34,6 +34,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         "questions_asked": sum(r.questions for r in results),
         "reasoning_calls_per_episode": sum(r.num_reasoning for r in results) / n,
         "unparseable_reasoning": sum(r.num_unparseable for r in results),
+        "truncated_reasoning": sum(r.num_truncated for r in results),
         "forced_actions": sum(r.num_forced_act for r in results),
         "reasoning_time_share": (sum(r.reasoning_time_s for r in results) / total_time)
         if total_time

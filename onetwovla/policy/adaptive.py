@@ -7,8 +7,9 @@ Per env and control step (20 Hz)::
         decision = [BOR] at episode start (forced), else argmax of the decision head,
                    [BOA] when ``max_consecutive_reasoning`` reasoning calls happened in a row
         [BOR]: decode R'; if it parses, R <- R', I_ref <- I_t (and a new robot question is said
-               and appended as "Robot: ..."); else keep R and count it. The robot stands still
-               this step (Algorithm 1 advances t without executing an action) and asks again.
+               and appended as "Robot: ..."); else keep R, count it, and act at the next query
+               (``act_after_unparseable``). The robot stands still this step (Algorithm 1
+               advances t without executing an action) and asks again.
         [BOA]: sample an action chunk conditioned on the proprio history; push it to the ensemble
     execute the temporal ensemble of the chunks covering this step (appendix "Deployment")
 
@@ -54,12 +55,22 @@ class PolicyConfig:
     """Exponential weight ``exp(-k i)`` of the i-th oldest overlapping proposal (ACT's default)."""
     max_consecutive_reasoning: int = 3
     """Bound on reasoning calls in a row before an action is forced (prevents reasoning loops)."""
+    act_after_unparseable: bool = True
+    """The query after an unparseable reasoning acts on the R in force instead of reading the
+    decision (counted as a forced action): greedy decoding from the nearly unchanged observation one
+    step later tends to write the same text again. ``False``: only ``max_consecutive_reasoning``
+    bounds the retries."""
     force_reasoning_at_start: bool = True
     """Algorithm 1 starts with R = none; the authors' server forces reasoning on the first call."""
     state_offsets: tuple[int, ...] = (5, 1, 0)
     """Proprio rows fed to the action expert, in steps before now: 0.25 s, 0.05 s, now (at 20 Hz)."""
     required_fields: tuple[str, ...] = CORE_FIELDS
     """Fields generated reasoning must contain to replace R (grounding tasks: ``()``, free text)."""
+    stop_at_repeated_field: bool = True
+    """Read generated reasoning up to the first repeated field label: a model that misses its end
+    token writes a complete R and starts a second "What I have done:" (seen on Hotpot after a missed
+    grasp, where the strict reading rejected the same text 108 times in one episode). Counted in
+    ``policy.num_truncated``; ``False`` rejects such text as unparseable."""
     stop_when_finished: bool = True
     """Stand still once R's next step says the task is finished (Algorithm 1's loop condition)."""
     finished_phrases: tuple[str, ...] = (
@@ -202,9 +213,11 @@ class _StatefulPolicy(TensorDictModuleBase):
         return context_text(self._reasoning_text(st, i), getattr(cfg, "context_scene", True))
 
     def _parse(self, text: str):
-        res = ReasoningContent.parse(text, required=self.cfg.required_fields)
+        res = ReasoningContent.parse(
+            text, required=self.cfg.required_fields, stop_at_repeat=self.cfg.stop_at_repeated_field
+        )
         ok = res.ok and not res.content.is_empty
-        return res.content, ok
+        return res.content, ok, res.truncated
 
     def _adopt_reasoning(
         self,
@@ -220,11 +233,14 @@ class _StatefulPolicy(TensorDictModuleBase):
         ``reset_history``: restart the proprio history from the current state, as OneTwoVLA's
         training does after a reasoning step (the robot held still); the dual system keeps acting
         while it reasons and its action model is trained on the full history, so it passes False."""
-        content, ok = self._parse(text)
+        content, ok, truncated = self._parse(text)
         if not ok:
             st[L.NUM_UNPARSEABLE][i] += 1
             log.debug("unparseable reasoning kept previous R: %r", text[:200])
             return False
+        if truncated:
+            st[L.NUM_TRUNCATED][i] += 1
+            log.debug("reasoning read up to a repeated field: %r", text[:200])
         prev = self._reasoning_text(st, i)
         prev_q = ReasoningContent.parse(prev, required=()).content.robot_question if prev else None
         write_text(st[L.REASONING], st[L.REASONING_LEN], i, content.render())
@@ -361,12 +377,14 @@ class OneTwoPolicy(_StatefulPolicy):
             texts, n_out = self.backend.reason(r_cache)
             wall = (time.perf_counter() - t0) / len(texts)
             for j, i in enumerate(idx[sub].tolist()):
-                self._adopt_reasoning(st, obs, i, texts[j])
+                adopted = self._adopt_reasoning(st, obs, i, texts[j])
                 lat = cfg.latency.reasoning_call(texts[j], n_out[j])
                 st[L.REASONING_TIME][i] += lat
                 st[L.REASONING_WALL][i] += wall
                 st[L.NUM_REASONING][i] += 1
                 st[L.CONSECUTIVE][i] += 1
+                if not adopted and cfg.act_after_unparseable:
+                    st[L.CONSECUTIVE][i] = cfg.max_consecutive_reasoning  # the next query acts
                 st[L.DECISION][i] = keys.BOR
                 # Algorithm 1: reasoning takes this control step; the robot stands still
                 hold[i] = True

@@ -25,6 +25,7 @@ key                                dtype    shape (per env)  meaning
 ``policy.hold_steps``              int64    ()               steps left standing still (reasoning latency)
 ``policy.num_reasoning``           int64    ()               reasoning calls this episode
 ``policy.num_unparseable``         int64    ()               generated reasoning that did not parse
+``policy.num_truncated``           int64    ()               reasoning read up to a repeated field
 ``policy.num_forced_act``          int64    ()               times the reasoning bound forced an action
 ``policy.num_act_calls``           int64    ()               act-mode calls this episode
 ``policy.reasoning_time``          float32  ()               modelled reasoning seconds (latency model)
@@ -75,6 +76,7 @@ FINISHED = "policy.finished"
 HOLD_STEPS = "policy.hold_steps"
 NUM_REASONING = "policy.num_reasoning"
 NUM_UNPARSEABLE = "policy.num_unparseable"
+NUM_TRUNCATED = "policy.num_truncated"
 NUM_FORCED_ACT = "policy.num_forced_act"
 NUM_ACT_CALLS = "policy.num_act_calls"
 REASONING_TIME = "policy.reasoning_time"
@@ -157,6 +159,7 @@ class StateLayout:
             HOLD_STEPS: ((), i64, 0),
             NUM_REASONING: ((), i64, 0),
             NUM_UNPARSEABLE: ((), i64, 0),
+            NUM_TRUNCATED: ((), i64, 0),
             NUM_FORCED_ACT: ((), i64, 0),
             NUM_ACT_CALLS: ((), i64, 0),
             REASONING_TIME: ((), f32, 0),

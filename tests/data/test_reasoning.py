@@ -105,6 +105,26 @@ def test_parse_reports_missing_and_partial_generation():
     assert res.problems and res.content.plan == ("pick things",)
 
 
+def test_text_that_runs_past_its_end_is_read_up_to_the_repeated_label():
+    # a generation that missed its end token: a complete R, then a second history and next step
+    first = ReasoningContent.parse(PAPER_TEXT).content
+    ran_on = PAPER_TEXT + "\nWhat I have done: Nothing.\nNow I need to: Something else."
+    strict = ReasoningContent.parse(ran_on)
+    assert not strict.ok and any("repeated field" in p for p in strict.problems)
+    assert not strict.truncated
+    read = ReasoningContent.parse(ran_on, stop_at_repeat=True)
+    assert read.ok and read.truncated
+    assert read.content == first
+    # nothing after the repeat is read, not even a field seen for the first time
+    read = ReasoningContent.parse(ran_on + "\nRobot: Which one?", stop_at_repeat=True)
+    assert read.content.robot_question is None
+    # text without a repeat is not marked truncated; a repeat before a field is complete stays missing
+    assert not ReasoningContent.parse(PAPER_TEXT, stop_at_repeat=True).truncated
+    early = PAPER_TEXT.split("\nWhat I have")[0] + "\nPlan: 1. Again."
+    res = ReasoningContent.parse(early, stop_at_repeat=True)
+    assert res.truncated and res.missing == ("history", "next_step") and not res.ok
+
+
 def test_inline_layout_is_read():
     res = ReasoningContent.parse(PAPER_TEXT.replace("\n", " "))
     assert res.ok and res.content == ReasoningContent.parse(PAPER_TEXT).content

@@ -88,6 +88,42 @@ def test_human_text_is_appended_and_robot_question_reaches_the_human():
     assert "Robot: Which goal?\nHuman: Hurry up.\nScene description" in be.prefixes[-1]
 
 
+@pytest.mark.parametrize("stop_at_repeat", [True, False])
+def test_reasoning_that_runs_past_its_end(stop_at_repeat):
+    """A complete R followed by a second history/next step (a missed end token) replaces R and is
+    counted as truncated; with the strict reading it is unparseable and R stays."""
+    env = _env()
+    later = ReasoningContent(scene="Done.", plan=GOOD.plan, history=GOOD.plan[:1], next_step=GOOD.plan[-1])
+    texts = iter([GOOD.render(), later.render() + "\nWhat I have done: Nothing.\nNow I need to: Again."])
+    be = FakeBackend(chunk_value=0.0, reason=lambda t: next(texts, GOOD.render()), decide=lambda t: keys.BOR)
+    cfg = PolicyConfig(replan_every=4, max_consecutive_reasoning=2, stop_at_repeated_field=stop_at_repeat)
+    td = env.rollout(2, OneTwoPolicy(be, cfg, LAYOUT), break_when_any_done=False)
+    last = td["next"][-1]
+    assert last[L.NUM_REASONING].item() == 2
+    if stop_at_repeat:
+        assert _reasoning(last) == later.render()
+        assert last[L.NUM_TRUNCATED].item() == 1 and last[L.NUM_UNPARSEABLE].item() == 0
+    else:
+        assert _reasoning(last) == GOOD.render()
+        assert last[L.NUM_TRUNCATED].item() == 0 and last[L.NUM_UNPARSEABLE].item() == 1
+
+
+def test_an_unparseable_reasoning_is_followed_by_an_action():
+    env = _env()
+    texts = iter([GOOD.render()])
+    be = FakeBackend(chunk_value=0.0, reason=lambda t: next(texts, "no fields"), decide=lambda t: keys.BOR)
+    td = env.rollout(
+        12,
+        OneTwoPolicy(be, PolicyConfig(replan_every=4, max_consecutive_reasoning=3), LAYOUT),
+        break_when_any_done=False,
+    )
+    # reason (parses), reason (fails), act; 4 steps on, the same again: fail, act; and fail
+    assert td[L.DECISION].tolist() == [1, 1, 0, -1, -1, -1, 1, 0, -1, -1, -1, 1]
+    last = td["next"][-1]
+    assert _reasoning(last) == GOOD.render()
+    assert last[L.NUM_UNPARSEABLE].item() == 3 and last[L.NUM_FORCED_ACT].item() == 2
+
+
 def test_unparseable_reasoning_keeps_previous_r_and_is_counted_and_loops_are_bounded():
     env = _env()
     calls = {"n": 0}
@@ -99,7 +135,11 @@ def test_unparseable_reasoning_keeps_previous_r_and_is_counted_and_loops_are_bou
     be = FakeBackend(chunk_value=0.0, reason=reason, decide=lambda t: keys.BOR)  # always wants to reason
     td = env.rollout(
         10,
-        OneTwoPolicy(be, PolicyConfig(replan_every=4, max_consecutive_reasoning=3), LAYOUT),
+        OneTwoPolicy(
+            be,
+            PolicyConfig(replan_every=4, max_consecutive_reasoning=3, act_after_unparseable=False),
+            LAYOUT,
+        ),
         break_when_any_done=False,
     )
     last = td["next"][-1]

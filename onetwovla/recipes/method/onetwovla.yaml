@@ -6,6 +6,8 @@ policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
   ensemble_k: 0.01                         # ACT's exponential weights
   max_consecutive_reasoning: 3
+  act_after_unparseable: true              # the query after an unparseable reasoning acts on the R in force
+  stop_at_repeated_field: true             # read generated R up to a repeated field label (a missed end token)
   hold_for_latency: false                  # true: stand still for the modelled reasoning latency
 backend: {max_reasoning_tokens: 160, temperature: 0.0}
 timing: sequential                         # the robot stands still while it reasons
