@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from onetwovla.eval.episodes import REFERENCE_TYPES, EpisodeResult
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate (95% for ``z=1.96``): what ``successes`` of ``n``
+    episodes say about the policy's rate; it stays inside [0, 1] and is not empty at 0 or n."""
+    if n <= 0:
+        raise ValueError(f"wilson_interval needs n > 0, got {n}")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def summarize(results: Sequence[EpisodeResult]) -> dict:
@@ -22,6 +35,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
     out = {
         "episodes": n,
         "success_rate": len(succ) / n,
+        "success_ci95": list(wilson_interval(len(succ), n)),
         "successes": len(succ),
         "errors_injected": failures,
         "errors_recovered": sum(min(r.recovered, r.failures) for r in results),
@@ -78,8 +92,10 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             inter = f"{s['interactions_handled']}/{s['interactions']}" if s["interactions"] else "-"
             g = s.get("grounding")
             gtxt = ", ".join(f"{k} {100 * v['success_rate']:.0f}%" for k, v in g.items()) if g else "-"
+            lo_hi = s.get("success_ci95")
+            ci = f"; 95% CI {100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f}%" if lo_hi else ""
             lines.append(
-                f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}) | {rec} "
+                f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}{ci}) | {rec} "
                 f"| {inter} | {s['reasoning_calls_per_episode']:.1f} | {_fmt(s['reasoning_time_share'])} "
                 f"| {_fmt(s['completion_time_s_success'], pct=False)} | {gtxt} |"
             )

@@ -99,7 +99,10 @@ def test_summary_metrics_and_table(tmp_path):
         "spatial": {"episodes": 1, "success_rate": 0.0},
     }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
-    assert "| T | onetwovla | 2/3 (67%) | 1/2 | 1/2 | 2.0 | 12% | 8.0 | name 100%, spatial 0% |" in table
+    assert (
+        "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 | 2.0 | 12% | 8.0 | name 100%, spatial 0% |"
+        in table
+    )
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())
     with pytest.raises(ValueError, match="no episodes"):
@@ -117,3 +120,17 @@ def test_annotated_frames_make_an_mp4(tmp_path):
 
     path = write_mp4(tmp_path / "v.mp4", [frame] * 5, fps=20)
     assert iio.imread(path, plugin="pyav").shape[0] == 5
+
+
+def test_wilson_interval_known_values():
+    from onetwovla.eval.report import wilson_interval
+
+    # published Wilson score intervals (95%)
+    assert wilson_interval(10, 20) == pytest.approx((0.2993, 0.7007), abs=1e-4)
+    assert wilson_interval(2, 3) == pytest.approx((0.2077, 0.9385), abs=1e-4)
+    lo, hi = wilson_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
+    lo, hi = wilson_interval(20, 20)
+    assert hi == 1.0 and lo == pytest.approx(0.8389, abs=1e-4)
+    with pytest.raises(ValueError, match="n > 0"):
+        wilson_interval(0, 0)
