@@ -95,7 +95,8 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             lo_hi = s.get("success_ci95")
             ci = f"; 95% CI {100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f}%" if lo_hi else ""
             lines.append(
-                f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}{ci}) | {rec} "
+                f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}{ci}) "
+                f"| {rec} "
                 f"| {inter} | {s['reasoning_calls_per_episode']:.1f} | {_fmt(s['reasoning_time_share'])} "
                 f"| {_fmt(s['completion_time_s_success'], pct=False)} | {gtxt} |"
             )
