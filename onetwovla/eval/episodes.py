@@ -32,6 +32,7 @@ COUNTERS = (
     "ev.failures",
     "ev.recovered",
     "ev.interactions",
+    "ev.requests_followed",
     "ev.questions",
     "ev.answers",
     "ev.reference_type",
@@ -74,6 +75,8 @@ class EpisodeEvents(gym.Wrapper):
                 self.c[key] += 1
             elif kind == "robot_said":
                 self.c["ev.questions"] += 1
+            elif kind == "request_done":
+                self.c["ev.requests_followed"] += 1
 
     def _info(self, info: dict) -> dict:
         out = dict(info)
@@ -95,6 +98,10 @@ class EpisodeResult:
     recovered: int = 0
     interactions: int = 0
     interactions_handled: int = 0
+    """Interactions of an episode that succeeded (the paper's count)."""
+    interactions_followed: int = 0
+    """Interactions whose request the robot carried out (Hotpot: the vegetable the human named went
+    into the strainer after the answer; Cocktail: the swapped-in vodka was poured), success or not."""
     questions: int = 0
     answers: int = 0
     reference_type: str | None = None

@@ -239,6 +239,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         recovered=int(g("ev.recovered")),
         interactions=interactions,
         interactions_handled=interactions if success else 0,
+        interactions_followed=min(interactions, int(g("ev.requests_followed"))),
         questions=int(g("ev.questions")),
         answers=int(g("ev.answers")),
         reference_type=REFERENCE_TYPES[ref] if ref >= 0 else None,

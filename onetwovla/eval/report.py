@@ -45,6 +45,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         "interactions": inter,
         "interactions_handled": sum(r.interactions_handled for r in results),
         "interaction_rate": (sum(r.interactions_handled for r in results) / inter) if inter else None,
+        "interactions_followed": sum(r.interactions_followed for r in results),
         "questions_asked": sum(r.questions for r in results),
         "reasoning_calls_per_episode": sum(r.num_reasoning for r in results) / n,
         "unparseable_reasoning": sum(r.num_unparseable for r in results),
@@ -89,7 +90,11 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             if s is None:
                 continue
             rec = f"{s['errors_recovered']}/{s['errors_injected']}" if s["errors_injected"] else "-"
-            inter = f"{s['interactions_handled']}/{s['interactions']}" if s["interactions"] else "-"
+            inter = "-"
+            if s["interactions"]:
+                inter = f"{s['interactions_handled']}/{s['interactions']}"
+                if "interactions_followed" in s:
+                    inter += f" ({s['interactions_followed']} followed)"
             g = s.get("grounding")
             gtxt = ", ".join(f"{k} {100 * v['success_rate']:.0f}%" for k, v in g.items()) if g else "-"
             lo_hi = s.get("success_ci95")

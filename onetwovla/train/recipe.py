@@ -253,6 +253,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     mcfg = model_config(
         cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, cfg.get("model", {}).get("overrides")
     )
+    torch.manual_seed(tcfg.seed)  # the initial weights follow the run's seed (a resumed run loads its own)
     model = OneTwoVLA(mcfg)
     model.set_normalization(sampler.stats())
     loss = OneTwoVLALoss(model, **dict(method.get("loss", {})))

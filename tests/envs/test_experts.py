@@ -78,6 +78,12 @@ def test_hotpot_interaction_the_human_names_the_vegetable_after_the_question():
     assert said[0]["text"] == "Could you also dip another vegetable for me?"
     assert said[0]["frame"] < asked[0]["frame"] < said[1]["frame"]
     assert said[1]["text"].startswith("I want some ")
+    # the request counts as followed once the named vegetable is in the strainer, after the answer
+    done = [e for e in d.events if e["type"] == "request_done"]
+    assert [e["what"] for e in done] == [env.unwrapped.vegetable]
+    assert done[0]["frame"] > said[1]["frame"]
+    plain = run_expert(gym.make("onetwovla/Hotpot-v0", render_cameras=False), seed=2)
+    assert not [e for e in plain.events if e["type"] == "request_done"]
 
 
 @pytest.mark.parametrize("kw", [{"ask": True}, {"interruption": True}])
@@ -89,8 +95,11 @@ def test_cocktail_interaction_variants(kw):
     if "ask" in kw:
         assert d.instruction == "Make me a cocktail."
         assert [e["kind"] for e in d.events if e["type"] == "human_said"] == ["answer"]
+        assert not [e for e in d.events if e["type"] == "request_done"]
     else:
         assert "lemon-flavored vodka" in u.poured and "orange-flavored vodka" not in u.poured
+        done = [e["what"] for e in d.events if e["type"] == "request_done"]
+        assert done == ["lemon-flavored vodka"]
 
 
 def test_simulated_human_waits_for_a_question():

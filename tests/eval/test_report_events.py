@@ -37,7 +37,7 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
         [{"type": "human_said", "kind": "request"}],
         [{"type": "robot_said"}],
         [{"type": "human_said", "kind": "answer"}],
-        [{"type": "subtask_done"}],
+        [{"type": "subtask_done"}, {"type": "request_done"}],
         [{"type": "failure"}],
     ]
     env = EpisodeEvents(Scripted(script))
@@ -52,6 +52,7 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
         "ev.failures": 2,
         "ev.recovered": 1,
         "ev.interactions": 1,
+        "ev.requests_followed": 1,
         "ev.questions": 1,
         "ev.answers": 1,
         "ev.reference_type": 1,
@@ -80,6 +81,7 @@ def test_summary_metrics_and_table(tmp_path):
             failures=1,
             recovered=0,
             interactions=1,
+            interactions_followed=1,
             num_reasoning=2,
             reasoning_time_s=1.0,
             completion_time_s=10.0,
@@ -90,7 +92,7 @@ def test_summary_metrics_and_table(tmp_path):
     s = summarize(rs)
     assert s["success_rate"] == pytest.approx(2 / 3)
     assert (s["errors_recovered"], s["errors_injected"], s["recovery_rate"]) == (1, 2, 0.5)
-    assert (s["interactions_handled"], s["interactions"]) == (1, 2)
+    assert (s["interactions_handled"], s["interactions"], s["interactions_followed"]) == (1, 2, 1)
     assert s["reasoning_calls_per_episode"] == 2.0
     assert s["reasoning_time_share"] == pytest.approx(3.0 / 26.0)
     assert s["completion_time_s_success"] == pytest.approx(8.0)
@@ -100,8 +102,8 @@ def test_summary_metrics_and_table(tmp_path):
     }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
-        "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 | 2.0 | 12% | 8.0 | name 100%, spatial 0% |"
-        in table
+        "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 (1 followed) | 2.0 | 12% | 8.0 "
+        "| name 100%, spatial 0% |" in table
     )
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())

@@ -51,6 +51,27 @@ def test_main_recipe_composes():
     assert cfg["task"]["dataset"] == "/m/data/hotpot"
 
 
+def test_two_fresh_runs_with_one_seed_train_the_same(hotpot_dataset, tmp_path):
+    """Initial weights, batches and flow noise all follow ``train.seed``: equal seeds give equal
+    loss curves and weights, another seed does not."""
+    from safetensors.torch import load_file
+
+    torch.set_num_threads(1)
+    runs = {}
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        torch.manual_seed(1000 + ord(name))  # whatever the caller's RNG holds
+        over = [f"root={tmp_path / name}", f"task.dataset={hotpot_dataset}", f"+train.seed={seed}", *TINY]
+        res = train_from_recipe(compose(["method=onetwovla", *over]))
+        log = (tmp_path / name / "hotpot" / "onetwovla" / "logs").rglob("train/loss.csv")
+        curve = next(log).read_text()
+        weights = load_file(next((res.checkpoint / "model").glob("*.safetensors")))
+        runs[name] = (curve, weights)
+    assert runs["a"][0] == runs["b"][0]
+    assert runs["a"][1].keys() == runs["b"][1].keys()
+    assert all(torch.equal(runs["a"][1][k], runs["b"][1][k]) for k in runs["a"][1])
+    assert runs["a"][0] != runs["c"][0]
+
+
 @pytest.mark.slow
 def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
     torch.set_num_threads(1)

@@ -234,6 +234,8 @@ class CocktailEnv(TabletopEnv):
                 if c >= POUR_STEPS:
                     self.poured.append(h.entry.name)
                     self.emit("poured", ingredient=h.entry.name)
+                    if self.swapped and h.entry.name == "lemon-flavored vodka":
+                        self.emit("request_done", what=h.entry.name)  # the human's swap, followed
                     if h.entry.name not in self.ingredients:
                         self.wrong = h.entry.name
                         self.emit("failure", what="wrong_ingredient", ingredient=h.entry.name)

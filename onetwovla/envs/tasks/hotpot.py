@@ -215,6 +215,8 @@ class HotpotEnv(TabletopEnv):
                 obj.pos[:2] = s.pos[:2] + off / n * 0.03
             self.put_in(obj.key, "strainer")
             self.in_strainer[obj.key] = self.frame
+            if self.interaction and obj.key == self.vegetable and self.vegetable in self.required:
+                self.emit("request_done", what=obj.key)  # the vegetable the human named, after the answer
             step = f"Put the {NAMES[obj.key]} into the hotpot strainer."
             if step in self.plan and step not in self.done_steps:
                 self.complete_step(step)

@@ -5,7 +5,7 @@
 name: dual_system
 prefix_mode: next_step
 reasoner_run: ${root}/${task.id}/onetwovla
-loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0}
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:
   method: dual_system
   replan_every: 4

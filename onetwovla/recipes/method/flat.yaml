@@ -2,7 +2,7 @@
 # utterances), no decision token, no reasoning; always acts.
 name: flat
 prefix_mode: instruction
-loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0}
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:
   method: flat
   replan_every: 4

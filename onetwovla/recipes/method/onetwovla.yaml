@@ -1,7 +1,7 @@
 # OneTwoVLA (paper Sec. 3, Algorithm 1): one model decides at each query to reason ([BOR]) or act ([BOA]).
 name: onetwovla
 prefix_mode: reasoning                     # prefix = instruction + interaction + reasoning R in force
-loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0}
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
   ensemble_k: 0.01                         # ACT's exponential weights
