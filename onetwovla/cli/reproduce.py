@@ -27,6 +27,7 @@ TARGETS = {
     "long_horizon_avg": ">= 85%, and >= 25 points above flat",
     "recovery": ">= 80% of injected errors recovered",
     "interaction": ">= 95% of interactions handled",
+    "interaction_followed": "(no target: the request carried out, success or not)",
     "grounding_single": ">= 85%, flat <= 20%",
 }
 
@@ -62,10 +63,12 @@ def capability_rows(summaries: dict[str, dict[str, dict]]) -> dict[str, dict[str
         rec = sum(per[t]["errors_recovered"] for t in per)
         inter = sum(per[t]["interactions"] for t in per)
         handled = sum(per[t]["interactions_handled"] for t in per)
+        followed = sum(per[t].get("interactions_followed", 0) for t in per)
         rows[m] = {
             "long_horizon_avg": sum(lh) / len(lh) if lh else None,
             "recovery": rec / err if err else None,
             "interaction": handled / inter if inter else None,
+            "interaction_followed": followed / inter if inter else None,
             "grounding_single": per["grounding_single"]["success_rate"]
             if "grounding_single" in per
             else None,

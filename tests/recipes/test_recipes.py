@@ -156,20 +156,21 @@ def test_reproduce_recipe_and_capability_rows():
     cfg = compose(["root=/c"], name="reproduce")
     assert set(cfg["methods"]) == {"onetwovla", "flat", "dual_system"} and "grounding_single" in cfg["tasks"]
 
-    def s(rate, err=0, rec=0, inter=0, handled=0):
+    def s(rate, err=0, rec=0, inter=0, handled=0, followed=0):
         return {
             "success_rate": rate,
             "errors_injected": err,
             "errors_recovered": rec,
             "interactions": inter,
             "interactions_handled": handled,
+            "interactions_followed": followed,
         }
 
     rows = capability_rows(
         {
             "onetwovla": {
                 "hotpot": s(1.0),
-                "cocktail": s(0.5, inter=4, handled=3),
+                "cocktail": s(0.5, inter=4, handled=3, followed=4),
                 "hotpot_recovery": s(0.5, err=4, rec=2),
                 "grounding_single": s(0.9),
             }
@@ -179,9 +180,10 @@ def test_reproduce_recipe_and_capability_rows():
         "long_horizon_avg": 0.75,
         "recovery": 0.5,
         "interaction": 0.75,
+        "interaction_followed": 1.0,
         "grounding_single": 0.9,
     }
-    assert "| onetwovla | 75% | 50% | 75% | 90% |" in capability_table(rows)
+    assert "| onetwovla | 75% | 50% | 75% | 100% | 90% |" in capability_table(rows)
 
 
 def test_task_supervision_overrides_reach_the_sampler():
