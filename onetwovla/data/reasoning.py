@@ -239,10 +239,10 @@ class ReasoningContent:
             m = _LABEL_RE.match(line)
             if m is not None:
                 name = _name_of_label(m.group(1))
-                if name in values and stop_at_repeat:
-                    truncated = True
-                    break
                 if name in values:
+                    if stop_at_repeat:
+                        truncated = True
+                        break
                     problems.append(f"repeated field {name!r}: later occurrence ignored")
                     current = "_ignored"
                     continue

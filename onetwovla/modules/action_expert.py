@@ -71,6 +71,12 @@ class FlowMatchingHead(nn.Module):
         m[0, 1:] = False
         return m[None].expand(batch_size, n, n)
 
+    def training_draws(self, action_shape: torch.Size, device: torch.device) -> tuple[Tensor, Tensor]:
+        """Noise (B, H_a, D_a) and flow times (B,) of one training batch, from the global RNG in
+        that order (the model's forward and the loss's split passes draw through here alike)."""
+        noise = torch.randn(action_shape, dtype=torch.float32, device=device)
+        return noise, self.sample_time(action_shape[0], device)
+
     def sample_time(self, batch_size: int, device: torch.device) -> Tensor:
         """Flow times ``Beta(alpha, beta) * scale + offset`` from the global RNG.  (B,)"""
         c = self.cfg

@@ -106,13 +106,16 @@ class OneTwoVLALoss(LossModule):
         noise = time = None
         if keys.ACTION in td.keys():
             action = td.get(keys.ACTION)
-            noise = torch.randn(action.shape, dtype=torch.float32, device=action.device)
-            time = self.model.flow.sample_time(action.shape[0], action.device)
+            noise, time = self.model.flow.training_draws(action.shape, action.device)
         stats = []
-        for sel, keep_text in ((text, True), (~text, False)):
+        for sel in (text, ~text):
             if not bool(sel.any()):
                 continue
-            part = _trim_text(td[sel], self.tensor_keys, keep_text)
+            part = td[sel]  # a new TensorDict: setting its entries leaves the batch alone
+            if sel is not text:  # only the decision token of these suffixes is ever read
+                tk = self.tensor_keys
+                for k in (tk.suffix_tokens, tk.suffix_mask, tk.reasoning_mask):
+                    part.set(k, part.get(k)[:, :1])
             kwargs = {}
             if noise is not None:
                 if keys.ACTION_MASK in part.keys() and not bool(part.get(keys.ACTION_MASK).any()):
@@ -212,25 +215,3 @@ class OneTwoVLALoss(LossModule):
 
 def _cat(values: list[torch.Tensor]) -> torch.Tensor:
     return torch.stack(values) if values[0].dim() == 0 else torch.cat(values)
-
-
-def _trim_text(td: TensorDictBase, tk, keep_text: bool) -> TensorDictBase:
-    """``td`` with its prefix cut after the last real token and its suffix after the last real token
-    (``keep_text``) or to the decision token alone."""
-    prefix_key = keys.PREFIX_MASK
-    cols = {}
-    if prefix_key in td.keys():
-        real = td.get(prefix_key).bool().any(0).nonzero()
-        lp = int(real[-1]) + 1 if len(real) else 1
-        cols[tk.prefix_tokens] = cols[prefix_key] = lp
-    s_mask = td.get(tk.suffix_mask).bool()
-    real = s_mask.any(0).nonzero()
-    ls = (int(real[-1]) + 1 if len(real) else 1) if keep_text else 1
-    for k in (tk.suffix_tokens, tk.suffix_mask, tk.reasoning_mask):
-        cols[k] = ls
-    out = td.clone(recurse=False)
-    for k, n in cols.items():
-        v = out.get(k)
-        if v.shape[1] > n:
-            out.set(k, v[:, :n])
-    return out

@@ -506,8 +506,10 @@ class OneTwoVLA(nn.Module):
                     f"got {tuple(actions.shape)}"
                 )
             state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner)))
-            noise = torch.randn_like(actions) if noise is None else noise
-            time = self.flow.sample_time(B, actions.device) if time is None else time
+            if noise is None or time is None:
+                drawn = self.flow.training_draws(actions.shape, actions.device)
+                noise = drawn[0] if noise is None else noise
+                time = drawn[1] if time is None else time
             t = time[:, None, None]
             x_t = t * noise + (1.0 - t) * actions
             out[OUT_FLOW_TARGET] = noise - actions

@@ -158,6 +158,7 @@ def test_split_passes_match_one_joint_pass(model, cfg):
         results.append(res)
         grads.append({n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None})
     joint, split = results
+    assert td[keys.SUFFIX_TOKENS].shape[1] == 12  # the batch itself is not cut
     assert joint["reasoning_samples"] == 3 and joint["flow_samples"] == 4 and joint["decision_count"] == 5
     for k in joint.keys():
         torch.testing.assert_close(split[k], joint[k], rtol=1e-5, atol=1e-6, msg=f"term {k}")
