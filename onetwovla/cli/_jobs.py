@@ -84,18 +84,21 @@ def _method_cmd(module: str, task_id: str, method: str, root: Path, *options: st
 
 
 def train_cmd(
-    task_id: str, method: str, root: Path, model_size: str, budget_s: float, overrides: Sequence[str] = ()
+    task_id: str,
+    method: str,
+    root: Path,
+    model_size: str,
+    budget_s: float | None,
+    overrides: Sequence[str] = (),
 ) -> list[str]:
-    """``onetwovla-train`` sized to ``budget_s`` of wall time (stopped at 1.1x)."""
+    """``onetwovla-train`` sized to ``budget_s`` of wall time (stopped at 1.1x), or, with
+    ``budget_s=None``, run for the ``train.steps`` of the recipe and ``overrides`` (the same model
+    on any machine)."""
+    budget = []
+    if budget_s is not None:
+        budget = [f"train.time_budget_s={budget_s}", f"train.time_limit_s={budget_s * 1.1}"]
     return _method_cmd(
-        "onetwovla.cli.train",
-        task_id,
-        method,
-        root,
-        f"model.size={model_size}",
-        f"train.time_budget_s={budget_s}",
-        f"train.time_limit_s={budget_s * 1.1}",
-        *overrides,
+        "onetwovla.cli.train", task_id, method, root, f"model.size={model_size}", *budget, *overrides
     )
 
 

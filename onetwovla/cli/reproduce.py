@@ -45,6 +45,12 @@ def _task_cfg(task_id: str, root: Path) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)["task"]
 
 
+def _steps(overrides) -> str:
+    """The ``train.steps`` override among ``overrides`` (else the train recipe's)."""
+    given = [o.split("=", 1)[1] for o in overrides if o.split("=", 1)[0].lstrip("+") == "train.steps"]
+    return given[-1] if given else "the recipe's"
+
+
 def _evaluated(run: Path, episodes: int) -> bool:
     """An evaluation report with ``episodes`` episodes written after the run's last training."""
     rep, trained = run / "eval" / "report.json", run / "train_summary.json"
@@ -106,7 +112,7 @@ def _main(cfg: DictConfig) -> None:
     print(f"collecting {len(cmds)} datasets under {root / 'data'}", flush=True)
     timings["collect_s"] = run_jobs(cmds, lgs, 1, "collection")
 
-    budget = float(cfg.train_minutes) * 60
+    budget = None if cfg.train_minutes is None else float(cfg.train_minutes) * 60
     order = [m for m in methods if m != "dual_system"] + [m for m in methods if m == "dual_system"]
     cmds, lgs = [], []
     for tid in tasks:
@@ -115,9 +121,8 @@ def _main(cfg: DictConfig) -> None:
                 continue
             cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, cfg.train_overrides))
             lgs.append(logs / f"train_{tid}_{m}.log")
-    print(
-        f"training {len(cmds)} runs ({cfg.train_minutes} min each, {cfg.max_parallel} at a time)", flush=True
-    )
+    size = f"{cfg.train_minutes} min" if budget is not None else f"{_steps(cfg.train_overrides)} steps"
+    print(f"training {len(cmds)} runs ({size} each, {cfg.max_parallel} at a time)", flush=True)
     timings["train_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "training")
 
     cmds, lgs = [], []

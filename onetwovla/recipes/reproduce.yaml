@@ -16,8 +16,11 @@ tasks: [hotpot, cocktail, tomato_egg, hotpot_recovery, hotpot_regrasp, hotpot_hr
 methods: [onetwovla, flat, dual_system]
 collect_workers: 2
 collect_episodes: null                     # null: each task's collect.episodes
-train_minutes: 20.0                        # per (task, method) run
-train_overrides: [train.batch_size=32, train.val_every=200, train.checkpoint_every=200, train.steps=50000]
+# Each run trains a fixed number of steps, so the study gives the same models on any machine and
+# can be resumed on another day (OneTwoVLA ~23 min, flat ~17 min per run on one core of a 2-core VM).
+# train_minutes=N sizes every run to N minutes of wall time instead (train.steps is then the cap).
+train_minutes: null
+train_overrides: [train.steps=12000, train.batch_size=16, train.val_every=250, train.checkpoint_every=250]
 eval_episodes: 20
 eval_videos: 1
 model_size: tiny
