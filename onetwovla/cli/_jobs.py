@@ -83,6 +83,20 @@ def _method_cmd(module: str, task_id: str, method: str, root: Path, *options: st
     ]
 
 
+def train_sizing(train_minutes: float | None, train_steps: int | None) -> tuple[float | None, list[str], str]:
+    """How long each training run of a job is: ``(budget_s, overrides, label)``.
+
+    ``train_steps`` (when set) is a fixed step count: the same models on any machine, whatever
+    its speed; otherwise each run is sized to ``train_minutes`` of wall time."""
+    if train_steps is not None:
+        if int(train_steps) < 1:
+            raise ValueError(f"train_steps must be a positive step count, got {train_steps!r}")
+        return None, [f"train.steps={int(train_steps)}"], f"{int(train_steps)} steps"
+    if train_minutes is None or float(train_minutes) <= 0:
+        raise ValueError(f"set train_steps, or train_minutes to a positive number (got {train_minutes!r})")
+    return float(train_minutes) * 60, [], f"{train_minutes} min"
+
+
 def train_cmd(
     task_id: str,
     method: str,

@@ -2,10 +2,12 @@
 
     onetwovla-main                       # Hotpot: collect, train OneTwoVLA + flat, evaluate, report
     onetwovla-main task=cocktail train_minutes=10 root=runs/cocktail
+    onetwovla-main train_steps=7000      # a fixed step count instead of the wall-time budget
 
 1. ``onetwovla-collect``: scripted-expert demonstrations with their reasoning annotation;
 2. ``onetwovla-train`` for each method, side by side with one core each, each sized to
-   ``train_minutes`` of wall time by measuring its own speed (``train.time_budget_s``);
+   ``train_minutes`` of wall time by measuring its own speed (``train.time_budget_s``), or
+   ``train_steps`` fixed steps (the same models on any machine);
 3. ``onetwovla-eval`` for each method on held-out seeds (collection seeds excluded);
 4. one report (``report.json``, ``report.md``, plots) and the mp4 rollouts.
 
@@ -25,7 +27,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd, train_sizing
 
 log = logging.getLogger(__name__)
 
@@ -39,11 +41,12 @@ def _main(cfg: DictConfig) -> None:
     root = Path(cfg.root)
     task = cfg.task
     timings = {}
+    budget, sizing, size = train_sizing(cfg.train_minutes, cfg.get("train_steps"))
     print(
         f"onetwovla-main: task {task.name} ({task.id}), methods {list(cfg.methods)}, root {root}\n"
         f"  observation: object tokens"
         + ("" if cfg.model_size == "tiny" else f" ({cfg.model_size})")
-        + f"; {cfg.collect.episodes} demonstrations; {cfg.train_minutes} min of training per method"
+        + f"; {cfg.collect.episodes} demonstrations; {size} of training per method"
         f"{' (side by side, one core each)' if cfg.parallel else ''}; {cfg.eval.episodes} held-out episodes",
         flush=True,
     )
@@ -56,12 +59,10 @@ def _main(cfg: DictConfig) -> None:
     print(f"      done in {timings['collect_s']:.0f} s", flush=True)
 
     # 2. training, one process per method
-    budget = float(cfg.train_minutes) * 60
-    train_cmds = [
-        train_cmd(task.id, m, root, cfg.model_size, budget, cfg.train_overrides) for m in cfg.methods
-    ]
+    overrides = [*cfg.train_overrides, *sizing]
+    train_cmds = [train_cmd(task.id, m, root, cfg.model_size, budget, overrides) for m in cfg.methods]
     print(
-        f"[2/3] training {', '.join(cfg.methods)} ({cfg.train_minutes} min each); logs in {root / 'logs'}",
+        f"[2/3] training {', '.join(cfg.methods)} ({size} each); logs in {root / 'logs'}",
         flush=True,
     )
     timings["train_s"] = run_jobs(

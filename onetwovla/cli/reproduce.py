@@ -1,7 +1,8 @@
 """Reproduce the capability table (paper Sec. 4) in simulation: every task x OneTwoVLA / flat / dual-system.
 
     onetwovla-reproduce
-    onetwovla-reproduce tasks=[hotpot,grounding_single] train_minutes=30
+    onetwovla-reproduce tasks=[hotpot,grounding_single] train_steps=20000
+    onetwovla-reproduce train_steps=null train_minutes=20   # each run sized to 20 min of wall time
 
 For each task recipe: collect its demonstrations, train every method (the dual-system's System
 One with the next-step prefix; its System Two is the task's OneTwoVLA model), evaluate all on
@@ -20,7 +21,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd, train_sizing
 
 LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
 TARGETS = {
@@ -43,12 +44,6 @@ def _task_cfg(task_id: str, root: Path) -> dict:
         with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
             cfg = compose(config_name="config", overrides=overrides)
     return OmegaConf.to_container(cfg, resolve=True)["task"]
-
-
-def _steps(overrides) -> str:
-    """The ``train.steps`` override among ``overrides`` (else the train recipe's)."""
-    given = [o.split("=", 1)[1] for o in overrides if o.split("=", 1)[0].lstrip("+") == "train.steps"]
-    return given[-1] if given else "the recipe's"
 
 
 def _evaluated(run: Path, episodes: int) -> bool:
@@ -112,16 +107,16 @@ def _main(cfg: DictConfig) -> None:
     print(f"collecting {len(cmds)} datasets under {root / 'data'}", flush=True)
     timings["collect_s"] = run_jobs(cmds, lgs, 1, "collection")
 
-    budget = None if cfg.train_minutes is None else float(cfg.train_minutes) * 60
+    budget, sizing, size = train_sizing(cfg.train_minutes, cfg.train_steps)
+    overrides = [*cfg.train_overrides, *sizing]
     order = [m for m in methods if m != "dual_system"] + [m for m in methods if m == "dual_system"]
     cmds, lgs = [], []
     for tid in tasks:
         for m in order:
             if (root / tid / m / "train_summary.json").is_file():
                 continue
-            cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, cfg.train_overrides))
+            cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, overrides))
             lgs.append(logs / f"train_{tid}_{m}.log")
-    size = f"{cfg.train_minutes} min" if budget is not None else f"{_steps(cfg.train_overrides)} steps"
     print(f"training {len(cmds)} runs ({size} each, {cfg.max_parallel} at a time)", flush=True)
     timings["train_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "training")
 

@@ -13,6 +13,7 @@ collect:
   episodes: 100
   workers: 2
 train_minutes: 13.5                        # wall-time budget of each training run (both run at once)
+train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:
   episodes: 20

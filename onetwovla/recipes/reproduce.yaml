@@ -1,6 +1,6 @@
 # Reproduction of the paper's capability table in simulation (long, not run in CI):
 #   onetwovla-reproduce                      # CPU, object tokens
-#   onetwovla-reproduce model_size=tiny_pixels train_minutes=60   # pixels (GPU advised)
+#   onetwovla-reproduce model_size=tiny_pixels train_steps=30000  # pixels (GPU advised)
 # OneTwoVLA vs flat vs dual-system on long-horizon planning (Hotpot, Cocktail, TomatoEgg), error
 # recovery (Hotpot misaligned strainer grasp and missed ingredient grasps, TomatoEgg slip),
 # interaction (Hotpot, Cocktail) and Single-Env grounding. Paper targets (real robot): long-horizon
@@ -18,9 +18,10 @@ collect_workers: 2
 collect_episodes: null                     # null: each task's collect.episodes
 # Each run trains a fixed number of steps, so the study gives the same models on any machine and
 # can be resumed on another day (OneTwoVLA ~23 min, flat ~17 min per run on one core of a 2-core VM).
-# train_minutes=N sizes every run to N minutes of wall time instead (train.steps is then the cap).
+# train_steps=null train_minutes=N sizes every run to N minutes of wall time instead.
+train_steps: 12000
 train_minutes: null
-train_overrides: [train.steps=12000, train.batch_size=16, train.val_every=250, train.checkpoint_every=250]
+train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250]
 eval_episodes: 20
 eval_videos: 1
 model_size: tiny

@@ -48,7 +48,8 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     cmds = {
         "collect": collect_cmd(task, episodes=3, workers=1),
         "train": train_cmd("hotpot", "flat", tmp_path, "tiny", 60.0, ["train.batch_size=4"]),
-        "train_steps": train_cmd("hotpot", "flat", tmp_path, "tiny", None, ["train.steps=7"]),
+        # a job's own overrides (the main job's step cap) first, train_sizing's after: the later wins
+        "steps": train_cmd("hotpot", "flat", tmp_path, "tiny", None, ["train.steps=9", "train.steps=7"]),
         "eval": eval_cmd("hotpot", "flat", tmp_path, episodes=2, videos=0, overrides=["eval.num_envs=1"]),
     }
     jobs = {}
@@ -63,6 +64,18 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     assert c["root"] == task["dataset"] and c["env"] == {"food_miss_prob": 0.3}
     assert t["method"]["name"] == "flat" and t["threads"] == 1 and t["train"]["batch_size"] == 4
     assert t["train"]["time_budget_s"] == 60.0 and t["train"]["time_limit_s"] == 66.0
-    fixed = jobs["train_steps"]["train"]  # no budget: the given step count, no wall-time sizing
+    fixed = jobs["steps"]["train"]  # no budget: the given step count, no wall-time sizing
     assert fixed["steps"] == 7 and fixed["time_budget_s"] is None and fixed["time_limit_s"] is None
     assert e["eval"]["episodes"] == 2 and e["eval"]["num_envs"] == 1 and e["root"] == str(tmp_path)
+
+
+def test_train_sizing_fixed_steps_or_wall_time():
+    """A job's runs train a fixed step count when ``train_steps`` is set (it wins over the recipe's
+    ``train.steps`` cap: later overrides win), else a wall-time budget; neither is an error."""
+    from onetwovla.cli._jobs import train_sizing
+
+    assert train_sizing(13.5, None) == (810.0, [], "13.5 min")
+    assert train_sizing(13.5, 7000) == (None, ["train.steps=7000"], "7000 steps")
+    for minutes, steps in ((None, None), (0, None), (None, 0)):
+        with pytest.raises(ValueError, match="train_"):
+            train_sizing(minutes, steps)

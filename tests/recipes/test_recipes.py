@@ -156,7 +156,7 @@ def test_reproduce_recipe_and_capability_rows():
     cfg = compose(["root=/c"], name="reproduce")
     assert set(cfg["methods"]) == {"onetwovla", "flat", "dual_system"} and "grounding_single" in cfg["tasks"]
     # a fixed step count by default (the same models on any machine), not a wall-time budget
-    assert cfg["train_minutes"] is None and "train.steps=12000" in cfg["train_overrides"]
+    assert cfg["train_minutes"] is None and cfg["train_steps"] == 12000
 
     def s(rate, err=0, rec=0, inter=0, handled=0, followed=0):
         return {
