@@ -125,7 +125,9 @@ def _main(cfg: DictConfig) -> None:
         for m in methods:
             if _evaluated(root / tid / m, int(cfg.eval_episodes)):
                 continue
-            cmds.append(eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos)))
+            cmds.append(
+                eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
+            )
             lgs.append(logs / f"eval_{tid}_{m}.log")
     print(f"evaluating {len(cmds)} (task, method) pairs on {cfg.eval_episodes} held-out episodes", flush=True)
     timings["eval_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "evaluation")

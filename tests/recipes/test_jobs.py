@@ -1,0 +1,75 @@
+"""The main job and the reproduction, end to end with tiny sizes, as child processes."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+TINY_TRAIN = '["train.batch_size=2","train.val_every=100","train.checkpoint_every=100"]'
+TINY_EVAL = '["eval.max_steps=12","eval.num_envs=1"]'
+
+
+def _run(module, args, cwd):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    res = subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=600, cwd=cwd, env=env
+    )
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+    return res.stdout
+
+
+def test_reproduction_runs_every_stage_then_resumes_without_redoing_any(tmp_path):
+    args = [
+        "tasks=[hotpot]",
+        "root=r",
+        "collect_episodes=2",
+        "collect_workers=1",
+        "train_steps=3",
+        f"train_overrides={TINY_TRAIN}",
+        "eval_episodes=1",
+        "eval_videos=0",
+        f"eval_overrides={TINY_EVAL}",
+    ]
+    out = _run("onetwovla.cli.reproduce", args, tmp_path)
+    assert "training 3 runs (3 steps each" in out and "evaluating 3 (task, method) pairs" in out
+    root = tmp_path / "r"
+    for m in ("onetwovla", "flat", "dual_system"):
+        assert json.loads((root / "hotpot" / m / "train_summary.json").read_text())["step"] == 3
+    rep = json.loads((root / "report" / "report.json").read_text())
+    assert set(rep["capabilities"]) == {"onetwovla", "flat", "dual_system"}
+    assert all(rep["summaries"][m]["hotpot"]["episodes"] == 1 for m in rep["capabilities"])
+    # the dual-system's System Two (the task's OneTwoVLA model) reasoned during its episode
+    assert rep["summaries"]["dual_system"]["hotpot"]["reasoning_calls_per_episode"] > 0
+    cap = (root / "report" / "capabilities.md").read_text()
+    assert "| dual_system | 0% |" in cap and "| paper target |" in cap
+
+    mtimes = {p: p.stat().st_mtime for p in root.glob("hotpot/*/eval/report.json")}
+    again = _run("onetwovla.cli.reproduce", args, tmp_path)  # everything done: nothing re-run
+    assert "training 0 runs" in again and "evaluating 0 (task, method) pairs" in again
+    assert {p: p.stat().st_mtime for p in mtimes} == mtimes
+
+
+def test_main_job_with_a_fixed_step_count(tmp_path):
+    out = _run(
+        "onetwovla.cli.main_job",
+        [
+            "root=m",
+            "collect.episodes=2",
+            "collect.workers=1",
+            "train_steps=4",
+            f"train_overrides={TINY_TRAIN}",
+            "eval.episodes=1",
+            "eval.videos=0",
+            "eval.num_envs=1",
+            'eval_overrides=["eval.max_steps=12"]',
+        ],
+        tmp_path,
+    )
+    assert "4 steps of training per method" in out
+    assert "onetwovla: 4 steps in" in out and "flat: 4 steps in" in out
+    assert "| Hotpot | onetwovla | 0/1" in out and "| Hotpot | flat | 0/1" in out
+    assert (tmp_path / "m" / "report" / "report.md").is_file()
