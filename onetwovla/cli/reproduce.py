@@ -46,6 +46,21 @@ def _task_cfg(task_id: str, root: Path) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)["task"]
 
 
+def _trained(run: Path, steps: int | None) -> bool:
+    """Whether ``run`` holds a finished training; with a fixed step count, one of that many steps
+    (a run of another length under the same root is an error, not silently reused)."""
+    summary = run / "train_summary.json"
+    if not summary.is_file():
+        return False
+    done = json.loads(summary.read_text())["step"]
+    if steps is not None and done != int(steps):
+        raise SystemExit(
+            f"{summary}: a run of {done} steps, but this study trains {int(steps)}: "
+            "give the study another root, or remove that run"
+        )
+    return True
+
+
 def _evaluated(run: Path, episodes: int) -> bool:
     """An evaluation report with ``episodes`` episodes written after the run's last training."""
     rep, trained = run / "eval" / "report.json", run / "train_summary.json"
@@ -113,7 +128,7 @@ def _main(cfg: DictConfig) -> None:
     cmds, lgs = [], []
     for tid in tasks:
         for m in order:
-            if (root / tid / m / "train_summary.json").is_file():
+            if _trained(root / tid / m, cfg.train_steps):
                 continue
             cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, overrides))
             lgs.append(logs / f"train_{tid}_{m}.log")

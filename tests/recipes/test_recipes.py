@@ -265,3 +265,20 @@ def test_context_scene_goes_from_the_sampler_into_the_model_config():
     assert model_config("tiny", tok, sampler, paper).context_scene
     with pytest.raises(ValueError, match="sample.context_scene"):
         model_config("tiny", tok, sampler, scfg, {"context_scene": True})
+
+
+def test_reproduction_reuses_only_runs_of_its_own_step_count(tmp_path):
+    import json
+
+    from onetwovla.cli.reproduce import _trained
+
+    run = tmp_path / "hotpot" / "flat"
+    assert not _trained(run, 12000)  # nothing trained yet (a killed run resumes from its checkpoint)
+    run.mkdir(parents=True)
+    (run / "train_summary.json").write_text(json.dumps({"step": 3000}))
+    assert _trained(run, None)  # wall-time sizing: any length
+    with pytest.raises(
+        SystemExit, match=r"train_summary.json: a run of 3000 steps, but this study trains 12000"
+    ):
+        _trained(run, 12000)
+    assert _trained(run, 3000)
