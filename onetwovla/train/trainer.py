@@ -14,6 +14,7 @@ resumes from the latest checkpoint: weights, optimizer, schedule, EMA, RNG and s
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import random
@@ -105,6 +106,7 @@ class Trainer:
         self.loss_module = loss_module
         self.sampler = sampler
         self.val_sampler = val_sampler
+        self._val_state: dict | None = None
         self.run_dir = Path(run_dir)
         self.cfg = cfg
         self.extra_meta = extra_meta or {}
@@ -170,9 +172,18 @@ class Trainer:
     # ------------------------------------------------------------- validation
     @torch.no_grad()
     def validate(self) -> dict[str, float]:
-        """Mean ``loss_*`` over ``val_batches`` held-out batches, with the EMA weights, fixed seed."""
+        """Mean ``loss_*`` over ``val_batches`` held-out batches, with the EMA weights, fixed seed.
+
+        Every validation sees the same batches: a sampler with ``state_dict`` is rewound to its
+        state at the first validation (else a few reasoning samples more or less in 4 batches
+        move the total several-fold between evaluations)."""
         if self.val_sampler is None:
             return {}
+        if callable(getattr(self.val_sampler, "state_dict", None)):
+            if self._val_state is None:
+                self._val_state = copy.deepcopy(self.val_sampler.state_dict())
+            else:
+                self.val_sampler.load_state_dict(copy.deepcopy(self._val_state))
         sums: dict[str, float] = {}
         ctx = self.ema.swapped_in(self.model) if self.ema is not None else _null()
         was_training = self.model.training

@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 import torch
 from toy import make_toy
@@ -130,3 +131,35 @@ def test_time_budget_is_re_estimated_when_the_machine_speeds_up(tmp_path):
     assert s_again["target_steps"] == again.step
     with pytest.raises(ValueError, match="recalibrate_every"):
         _cfg(recalibrate_every=0)
+
+
+class _NumpyValSampler:
+    """Held-out batches drawn with the sampler's own numpy RNG (as the dataset samplers do)."""
+
+    def __init__(self, inner):
+        self.inner, self.rng = inner, np.random.default_rng(0)
+
+    def sample(self, b):
+        td = self.inner.sample(b)
+        return td.apply(lambda t: t * float(self.rng.uniform(0.5, 2.0)))
+
+    def state_dict(self):
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, s):
+        self.rng.bit_generator.state = s["rng"]
+
+
+class _NoStateValSampler(_NumpyValSampler):
+    state_dict = load_state_dict = None  # cannot be rewound
+
+
+def test_every_validation_sees_the_same_held_out_batches(tmp_path):
+    torch.set_num_threads(1)
+    model, loss, sampler, val = make_toy()
+    tr = Trainer(model, loss, sampler, tmp_path, _cfg(), val_sampler=_NumpyValSampler(val))
+    first, second = tr.validate(), tr.validate()
+    assert first["loss"] > 0 and first == second
+    # a sampler that cannot be rewound draws other batches each time: the rewind is what holds them
+    tr = Trainer(model, loss, sampler, tmp_path, _cfg(), val_sampler=_NoStateValSampler(val))
+    assert tr.validate()["loss"] != tr.validate()["loss"]
