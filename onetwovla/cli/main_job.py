@@ -41,7 +41,7 @@ def _main(cfg: DictConfig) -> None:
     root = Path(cfg.root)
     task = cfg.task
     timings = {}
-    budget, sizing, size = train_sizing(cfg.train_minutes, cfg.get("train_steps"))
+    budget, sizing, size = train_sizing(cfg.train_minutes, cfg.train_steps)
     print(
         f"onetwovla-main: task {task.name} ({task.id}), methods {list(cfg.methods)}, root {root}\n"
         f"  observation: object tokens"

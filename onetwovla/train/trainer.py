@@ -14,7 +14,6 @@ resumes from the latest checkpoint: weights, optimizer, schedule, EMA, RNG and s
 
 from __future__ import annotations
 
-import copy
 import json
 import logging
 import random
@@ -106,7 +105,7 @@ class Trainer:
         self.loss_module = loss_module
         self.sampler = sampler
         self.val_sampler = val_sampler
-        self._val_state: dict | None = None
+        self._val_batches: list | None = None
         self.run_dir = Path(run_dir)
         self.cfg = cfg
         self.extra_meta = extra_meta or {}
@@ -174,24 +173,25 @@ class Trainer:
     def validate(self) -> dict[str, float]:
         """Mean ``loss_*`` over ``val_batches`` held-out batches, with the EMA weights, fixed seed.
 
-        Every validation sees the same batches: a sampler with ``state_dict`` is rewound to its
-        state at the first validation (else a few reasoning samples more or less in 4 batches
-        move the total several-fold between evaluations)."""
+        The batches are drawn once, at the first validation, and reused: redrawn, a few reasoning
+        samples more or less in 4 batches moved the total several-fold between evaluations."""
         if self.val_sampler is None:
             return {}
-        if callable(getattr(self.val_sampler, "state_dict", None)):
-            if self._val_state is None:
-                self._val_state = copy.deepcopy(self.val_sampler.state_dict())
-            else:
-                self.val_sampler.load_state_dict(copy.deepcopy(self._val_state))
+        seed = self.cfg.seed + 1_000_003
+        if self._val_batches is None:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                self._val_batches = [
+                    self.val_sampler.sample(self.cfg.batch_size).to(self.cfg.device)
+                    for _ in range(self.cfg.val_batches)
+                ]
         sums: dict[str, float] = {}
         ctx = self.ema.swapped_in(self.model) if self.ema is not None else _null()
         was_training = self.model.training
         self.model.eval()
         with ctx, torch.random.fork_rng(devices=[]):
-            torch.manual_seed(self.cfg.seed + 1_000_003)
-            for _ in range(self.cfg.val_batches):
-                batch = self.val_sampler.sample(self.cfg.batch_size).to(self.cfg.device)
+            torch.manual_seed(seed)  # the same flow noise and times every validation
+            for batch in self._val_batches:
                 losses = self.loss_module(batch)
                 sums["loss"] = sums.get("loss", 0.0) + float(total_loss(losses))
                 for k, v in losses.items():

@@ -137,29 +137,19 @@ class _NumpyValSampler:
     """Held-out batches drawn with the sampler's own numpy RNG (as the dataset samplers do)."""
 
     def __init__(self, inner):
-        self.inner, self.rng = inner, np.random.default_rng(0)
+        self.inner, self.rng, self.calls = inner, np.random.default_rng(0), 0
 
     def sample(self, b):
+        self.calls += 1
         td = self.inner.sample(b)
         return td.apply(lambda t: t * float(self.rng.uniform(0.5, 2.0)))
-
-    def state_dict(self):
-        return {"rng": self.rng.bit_generator.state}
-
-    def load_state_dict(self, s):
-        self.rng.bit_generator.state = s["rng"]
-
-
-class _NoStateValSampler(_NumpyValSampler):
-    state_dict = load_state_dict = None  # cannot be rewound
 
 
 def test_every_validation_sees_the_same_held_out_batches(tmp_path):
     torch.set_num_threads(1)
     model, loss, sampler, val = make_toy()
-    tr = Trainer(model, loss, sampler, tmp_path, _cfg(), val_sampler=_NumpyValSampler(val))
+    val = _NumpyValSampler(val)
+    tr = Trainer(model, loss, sampler, tmp_path, _cfg(), val_sampler=val)
     first, second = tr.validate(), tr.validate()
     assert first["loss"] > 0 and first == second
-    # a sampler that cannot be rewound draws other batches each time: the rewind is what holds them
-    tr = Trainer(model, loss, sampler, tmp_path, _cfg(), val_sampler=_NoStateValSampler(val))
-    assert tr.validate()["loss"] != tr.validate()["loss"]
+    assert val.calls == tr.cfg.val_batches  # drawn once; redrawn, the sampler's RNG would move on
