@@ -33,17 +33,34 @@ TARGETS = {
 }
 
 
-def _task_cfg(task_id: str, root: Path) -> dict:
+def _compose(overrides: list[str]) -> dict:
+    """The training / evaluation recipe ``config.yaml`` with ``overrides``, resolved."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    overrides = [f"task={task_id}", f"root={root}"]
     if GlobalHydra.instance().is_initialized():  # inside this Hydra app: same recipes folder
         cfg = compose(config_name="config", overrides=overrides)
     else:
         with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
             cfg = compose(config_name="config", overrides=overrides)
-    return OmegaConf.to_container(cfg, resolve=True)["task"]
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def _hydra_overrides(cmd: list[str]) -> list[str]:
+    """The recipe overrides of a ``_jobs`` command (``python -m module overrides...``)."""
+    return cmd[3:]
+
+
+def _task_cfg(task_id: str, root: Path) -> dict:
+    return _compose([f"task={task_id}", f"root={root}"])["task"]
+
+
+def _eval_settings(cfg: dict) -> dict:
+    """What decides an evaluation's outcome: the evaluator's settings (videos aside) and the method's."""
+    return {
+        "eval": {k: v for k, v in cfg["eval"].items() if k != "videos"},
+        "method": cfg["method"],
+    }
 
 
 def _trained(run: Path, steps: int | None) -> bool:
@@ -61,13 +78,17 @@ def _trained(run: Path, steps: int | None) -> bool:
     return True
 
 
-def _evaluated(run: Path, episodes: int) -> bool:
-    """An evaluation report with ``episodes`` episodes written after the run's last training."""
+def _evaluated(run: Path, episodes: int, settings: dict | None = None) -> bool:
+    """An evaluation report with ``episodes`` episodes, written after the run's last training and,
+    when ``settings`` is given (see ``_eval_settings``), by an evaluation with those settings."""
     rep, trained = run / "eval" / "report.json", run / "train_summary.json"
     if not (rep.is_file() and trained.is_file()) or rep.stat().st_mtime < trained.stat().st_mtime:
         return False
-    summaries = list(json.loads(rep.read_text())["summaries"].values())
-    return bool(summaries) and all(s["episodes"] == episodes for per in summaries for s in per.values())
+    report = json.loads(rep.read_text())
+    summaries = list(report["summaries"].values())
+    if not summaries or any(s["episodes"] != episodes for per in summaries for s in per.values()):
+        return False
+    return settings is None or ("config" in report and _eval_settings(report["config"]) == settings)
 
 
 def capability_rows(summaries: dict[str, dict[str, dict]]) -> dict[str, dict[str, float | None]]:
@@ -138,11 +159,12 @@ def _main(cfg: DictConfig) -> None:
     cmds, lgs = [], []
     for tid in tasks:
         for m in methods:
-            if _evaluated(root / tid / m, int(cfg.eval_episodes)):
+            cmd = eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
+            # the recipe this command composes: a report of other settings is not reused
+            expected = _eval_settings(_compose(_hydra_overrides(cmd)))
+            if _evaluated(root / tid / m, int(cfg.eval_episodes), expected):
                 continue
-            cmds.append(
-                eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
-            )
+            cmds.append(cmd)
             lgs.append(logs / f"eval_{tid}_{m}.log")
     print(f"evaluating {len(cmds)} (task, method) pairs on {cfg.eval_episodes} held-out episodes", flush=True)
     timings["eval_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "evaluation")

@@ -24,7 +24,7 @@ train_minutes: null
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250]
 eval_episodes: 20
 eval_videos: 1
-eval_overrides: []                         # e.g. ["+eval.torch_seed=1"] (another draw of the flow noise)
+eval_overrides: []                         # e.g. ["+eval.torch_seed=1"] (another draw of the flow noise); reports of other settings are redone
 model_size: tiny
 max_parallel: 2                            # child processes at once (one torch thread each)
 

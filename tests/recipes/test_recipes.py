@@ -282,3 +282,29 @@ def test_reproduction_reuses_only_runs_of_its_own_step_count(tmp_path):
     ):
         _trained(run, 12000)
     assert _trained(run, 3000)
+
+
+def test_reproduction_reuses_only_evaluations_of_its_own_settings(tmp_path):
+    import json
+
+    from onetwovla.cli._jobs import eval_cmd
+    from onetwovla.cli.reproduce import _compose, _eval_settings, _evaluated, _hydra_overrides
+
+    def expected(overrides, videos=1):
+        cmd = eval_cmd("hotpot", "flat", tmp_path, 20, videos, overrides)
+        return _eval_settings(_compose(_hydra_overrides(cmd)))
+
+    run = tmp_path / "hotpot" / "flat"
+    (run / "eval").mkdir(parents=True)
+    (run / "train_summary.json").write_text(json.dumps({"step": 12000}))
+    saved = _compose(_hydra_overrides(eval_cmd("hotpot", "flat", tmp_path, 20, 1)))
+    summaries = {"flat": {"Hotpot": {"episodes": 20}}}
+    (run / "eval" / "report.json").write_text(json.dumps({"summaries": summaries, "config": saved}))
+    assert _evaluated(run, 20, expected([]))
+    assert _evaluated(run, 20, expected([], videos=0))  # videos do not change the outcome
+    assert not _evaluated(run, 40, expected([]))
+    assert not _evaluated(run, 20, expected(["+eval.torch_seed=1"]))  # another draw of the flow noise
+    assert not _evaluated(run, 20, expected(["method.policy.replan_every=2"]))
+    # a report without its config (older format) counts as other settings
+    (run / "eval" / "report.json").write_text(json.dumps({"summaries": summaries}))
+    assert not _evaluated(run, 20, expected([]))
