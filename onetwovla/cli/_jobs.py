@@ -69,18 +69,14 @@ def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
     ]
 
 
+def method_overrides(task_id: str, method: str, root: Path, *options: str) -> list[str]:
+    """The recipe overrides of a package CLI for one (task, method) under ``root``, one torch thread."""
+    return [f"task={task_id}", f"method={method}", f"root={root}", "threads=1", *options]
+
+
 def _method_cmd(module: str, task_id: str, method: str, root: Path, *options: str) -> list[str]:
     """A package CLI for one (task, method) under ``root``, with one torch thread."""
-    return [
-        sys.executable,
-        "-m",
-        module,
-        f"task={task_id}",
-        f"method={method}",
-        f"root={root}",
-        "threads=1",
-        *options,
-    ]
+    return [sys.executable, "-m", module, *method_overrides(task_id, method, root, *options)]
 
 
 def train_sizing(train_minutes: float | None, train_steps: int | None) -> tuple[float | None, list[str], str]:
@@ -116,16 +112,22 @@ def train_cmd(
     )
 
 
+def eval_overrides(
+    task_id: str, method: str, root: Path, episodes: int, videos: int, overrides: Sequence[str] = ()
+) -> list[str]:
+    """The recipe overrides of ``eval_cmd``."""
+    return method_overrides(
+        task_id, method, root, f"eval.episodes={episodes}", f"eval.videos={videos}", *overrides
+    )
+
+
 def eval_cmd(
     task_id: str, method: str, root: Path, episodes: int, videos: int, overrides: Sequence[str] = ()
 ) -> list[str]:
     """``onetwovla-eval`` on ``episodes`` held-out episodes."""
-    return _method_cmd(
+    return [
+        sys.executable,
+        "-m",
         "onetwovla.cli.evaluate",
-        task_id,
-        method,
-        root,
-        f"eval.episodes={episodes}",
-        f"eval.videos={videos}",
-        *overrides,
-    )
+        *eval_overrides(task_id, method, root, episodes, videos, overrides),
+    ]

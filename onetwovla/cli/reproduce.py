@@ -21,7 +21,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd, train_sizing
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, eval_overrides, run_jobs, train_cmd, train_sizing
 
 LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
 TARGETS = {
@@ -44,11 +44,6 @@ def _compose(overrides: list[str]) -> dict:
         with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
             cfg = compose(config_name="config", overrides=overrides)
     return OmegaConf.to_container(cfg, resolve=True)
-
-
-def _hydra_overrides(cmd: list[str]) -> list[str]:
-    """The recipe overrides of a ``_jobs`` command (``python -m module overrides...``)."""
-    return cmd[3:]
 
 
 def _task_cfg(task_id: str, root: Path) -> dict:
@@ -159,12 +154,12 @@ def _main(cfg: DictConfig) -> None:
     cmds, lgs = [], []
     for tid in tasks:
         for m in methods:
-            cmd = eval_cmd(tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
-            # the recipe this command composes: a report of other settings is not reused
-            expected = _eval_settings(_compose(_hydra_overrides(cmd)))
+            args = (tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
+            # the recipe this evaluation composes: a report of other settings is not reused
+            expected = _eval_settings(_compose(eval_overrides(*args)))
             if _evaluated(root / tid / m, int(cfg.eval_episodes), expected):
                 continue
-            cmds.append(cmd)
+            cmds.append(eval_cmd(*args))
             lgs.append(logs / f"eval_{tid}_{m}.log")
     print(f"evaluating {len(cmds)} (task, method) pairs on {cfg.eval_episodes} held-out episodes", flush=True)
     timings["eval_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "evaluation")
