@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -13,7 +14,9 @@ from pathlib import Path
 def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: int, what: str) -> float:
     """Run ``cmds`` (``max_parallel`` at once), output to ``logs``; stop with the log tail on a failure.
 
-    Returns the wall time in seconds."""
+    However this returns (done, a child failed, Ctrl-C, or SIGTERM to this process), no child is left
+    running: the ones still going are terminated and waited for (a killed training resumes from its
+    last checkpoint when run again). Returns the wall time in seconds."""
     t0 = time.perf_counter()
     env = {
         **os.environ,
@@ -25,26 +28,56 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
     }
     pending = list(zip(cmds, logs))
     running: list[tuple[subprocess.Popen, Sequence[str], Path]] = []
-    while pending or running:
-        while pending and len(running) < max(1, max_parallel):
-            cmd, lg = pending.pop(0)
-            lg.parent.mkdir(parents=True, exist_ok=True)
-            running.append(
-                (subprocess.Popen(list(cmd), stdout=lg.open("w"), stderr=subprocess.STDOUT, env=env), cmd, lg)
-            )
-        time.sleep(0.5)
-        for job in list(running):
-            p, cmd, lg = job
-            rc = p.poll()
-            if rc is None:
-                continue
-            running.remove(job)
-            if rc != 0:
-                for q, _, _ in running:
-                    q.terminate()
-                tail = "".join(lg.read_text().splitlines(keepends=True)[-30:])
-                raise SystemExit(f"{what} failed ({' '.join(cmd[2:])}), log {lg}:\n{tail}")
+    installed, previous = _exit_on_sigterm()
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, max_parallel):
+                cmd, lg = pending.pop(0)
+                lg.parent.mkdir(parents=True, exist_ok=True)
+                proc = subprocess.Popen(list(cmd), stdout=lg.open("w"), stderr=subprocess.STDOUT, env=env)
+                running.append((proc, cmd, lg))
+            time.sleep(0.5)
+            for job in list(running):
+                p, cmd, lg = job
+                rc = p.poll()
+                if rc is None:
+                    continue
+                running.remove(job)
+                if rc != 0:
+                    tail = "".join(lg.read_text().splitlines(keepends=True)[-30:])
+                    raise SystemExit(f"{what} failed ({' '.join(cmd[2:])}), log {lg}:\n{tail}")
+    finally:
+        _stop([p for p, _, _ in running])
+        if installed:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     return time.perf_counter() - t0
+
+
+def _exit_on_sigterm():
+    """Turn SIGTERM into ``SystemExit`` (so ``run_jobs`` stops its children). Returns (installed,
+    previous handler); nothing is installed outside the main thread."""
+
+    def handler(signum, frame):
+        raise SystemExit(f"stopped by signal {signum}")
+
+    try:
+        return True, signal.signal(signal.SIGTERM, handler)
+    except ValueError:
+        return False, None
+
+
+def _stop(procs: Sequence[subprocess.Popen], grace_s: float = 30.0) -> None:
+    """Terminate ``procs`` and wait for them (killed after ``grace_s``)."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
 
 
 def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:

@@ -67,19 +67,26 @@ def prefix_text(
 
 
 def context_text(
-    reasoning: ReasoningContent | str | None, keep_scene: bool = True
+    reasoning: ReasoningContent | str | None, keep_scene: bool = True, keep_plan: bool = True
 ) -> ReasoningContent | str | None:
     """The reasoning in force as the prefix carries it: unchanged, or without its scene description
-    (``keep_scene=False``, ``OneTwoVLAConfig.context_scene``). Text is parsed leniently first; a
-    next-step command (text without field labels) is left as it is."""
-    if keep_scene or reasoning is None:
+    (``keep_scene=False``, ``OneTwoVLAConfig.context_scene``) and/or its plan (``keep_plan=False``,
+    ``OneTwoVLAConfig.context_plan``: history, next step and dialogue remain). Text is parsed
+    leniently first; a next-step command (text without field labels) is left as it is."""
+    if (keep_scene and keep_plan) or reasoning is None:
         return reasoning
+    content = reasoning
     if isinstance(reasoning, str):
         parsed = ReasoningContent.parse(reasoning, required=())
-        if not parsed.ok or parsed.content.scene is None:
+        if not parsed.ok:
             return reasoning
-        reasoning = parsed.content
-    return reasoning.with_(scene=None) if reasoning.scene is not None else reasoning
+        content = parsed.content
+    changes: dict = {}
+    if not keep_scene and content.scene is not None:
+        changes["scene"] = None
+    if not keep_plan and content.plan:
+        changes["plan"] = ()
+    return content.with_(**changes) if changes else reasoning
 
 
 @dataclass(frozen=True)

@@ -276,6 +276,9 @@ class SampleConfig:
     context_scene: bool = True
     """Keep the scene description of the reasoning in force in the prefix (the paper's layout);
     the trained model's ``OneTwoVLAConfig.context_scene`` follows it, so inference matches."""
+    context_plan: bool = True
+    """Keep the plan of the reasoning in force in the prefix (the paper's layout); ``False``: its
+    history, next step and dialogue only. ``OneTwoVLAConfig.context_plan`` follows it."""
     seed: int = 0
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
@@ -436,7 +439,7 @@ class TrainingSampler:
         if row is not None:
             return row
         tok, cfg = self.tokenizer, self.cfg
-        p, pm = tok.encode_prefix(spec.prefix_text(cfg.context_scene), cfg.max_prefix_len)
+        p, pm = tok.encode_prefix(spec.prefix_text(cfg.context_scene, cfg.context_plan), cfg.max_prefix_len)
         decision_id = tok.bor_id if spec.decision == keys.BOR else tok.boa_id
         s, sm, rm = tok.encode_suffix(decision_id, spec.target_text(), cfg.max_suffix_len)
         row = self._n_text

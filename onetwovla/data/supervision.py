@@ -174,10 +174,12 @@ class SampleSpec:
     def text_key(self) -> tuple[int, int, int, int, int]:
         return (self.episode, self.interval, self.alternative, int(self.case), self.variant)
 
-    def prefix_text(self, keep_scene: bool = True) -> str:
-        """The prefix text; ``keep_scene=False`` leaves the context's scene description out
-        (``OneTwoVLAConfig.context_scene``)."""
-        return prefix_text(self.instruction, self.interaction, context_text(self.context, keep_scene))
+    def prefix_text(self, keep_scene: bool = True, keep_plan: bool = True) -> str:
+        """The prefix text; ``keep_scene=False`` / ``keep_plan=False`` leave the context's scene
+        description / plan out (``OneTwoVLAConfig.context_scene`` / ``context_plan``)."""
+        return prefix_text(
+            self.instruction, self.interaction, context_text(self.context, keep_scene, keep_plan)
+        )
 
     def target_text(self) -> str | None:
         return None if self.reasoning_target is None else self.reasoning_target.render()

@@ -132,6 +132,9 @@ class OneTwoVLAConfig:
     ``False``: the prefix carries its plan, history, next step and dialogue fields only; the scene
     description is still generated at each reasoning step (it leads the chain of thought), but the
     decision and the actions read the scene from the observation tokens alone."""
+    context_plan: bool = True
+    """Keep the plan of the reasoning in force in the prefix (the paper's layout). ``False``: the
+    prefix's R holds history, next step and dialogue only (the plan is still generated)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     num_cameras: int = 2

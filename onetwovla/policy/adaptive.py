@@ -208,9 +208,13 @@ class _StatefulPolicy(TensorDictModuleBase):
 
     def _context(self, st: dict, i: int, backend=None):
         """The reasoning in force as ``backend``'s model (default: the policy's) reads it in its
-        prefix (``OneTwoVLAConfig.context_scene``)."""
+        prefix (``OneTwoVLAConfig.context_scene``, ``context_plan``)."""
         cfg = getattr(backend or self.backend, "cfg", None)
-        return context_text(self._reasoning_text(st, i), getattr(cfg, "context_scene", True))
+        return context_text(
+            self._reasoning_text(st, i),
+            getattr(cfg, "context_scene", True),
+            getattr(cfg, "context_plan", True),
+        )
 
     def _parse(self, text: str):
         res = ReasoningContent.parse(

@@ -25,6 +25,7 @@ sample:                                    # onetwovla.data.samples.SampleConfig
   max_prefix_len: 192
   max_suffix_len: 160
   context_scene: false                     # the prefix's R without its scene description (README, "Notes on choices")
+  context_plan: true                       # false: the prefix's R without its plan (history, next step, dialogue)
 
 train:                                     # onetwovla.train.TrainConfig (CPU-sized; authors: TrainConfig.authors())
   steps: 3000

@@ -180,13 +180,15 @@ def model_config(
         max_prefix_len=sample_cfg.max_prefix_len,
         max_suffix_len=sample_cfg.max_suffix_len,
         context_scene=sample_cfg.context_scene,
+        context_plan=sample_cfg.context_plan,
     )
     over = dict(overrides or {})
-    if "context_scene" in over and bool(over["context_scene"]) != sample_cfg.context_scene:
-        raise ValueError(
-            "model.overrides.context_scene: the prefix layout is the sampler's; set sample.context_scene "
-            "(+sample.context_scene=false) and the model follows it"
-        )
+    for name in ("context_scene", "context_plan"):
+        if name in over and bool(over[name]) != getattr(sample_cfg, name):
+            raise ValueError(
+                f"model.overrides.{name}: the prefix layout is the sampler's; set sample.{name} "
+                f"(+sample.{name}=false) and the model follows it"
+            )
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
 

@@ -52,6 +52,17 @@ def test_prefix_can_leave_the_scene_description_out():
     assert first.prefix_text(keep_scene=False) == first.prefix_text()
 
 
+def test_prefix_can_leave_the_plan_out():
+    f = by_case(draw(LH, 2))[Case.ACT_FRESH][0]
+    assert f.context.plan and f.context.next_step
+    short = f.prefix_text(keep_scene=False, keep_plan=False)
+    assert short == "Instruction: " + LH.instruction + "\n" + f.context.with_(scene=None, plan=()).render()
+    assert "Plan:" not in short and "Scene description:" not in short
+    assert f.context.next_step in short
+    plan_only_out = f.prefix_text(keep_plan=False)
+    assert "Plan:" not in plan_only_out and "Scene description:" in plan_only_out
+
+
 def test_reason_on_stale_and_act_on_stale():
     got = by_case(draw(LH, 21))
     assert set(got) == {Case.REASON, Case.ACT_STALE, Case.ACT_FRESH}

@@ -65,6 +65,17 @@ def test_prefix_leaves_the_scene_out_when_the_model_was_trained_without_it():
     assert "Scene description" not in be.prefixes[1] and "Now I need to: Reach the goal." in be.prefixes[1]
 
 
+def test_prefix_leaves_the_plan_out_when_the_model_was_trained_without_it():
+    from types import SimpleNamespace
+
+    env, be = _env(), FakeBackend(chunk_value=0.01)
+    be.cfg = SimpleNamespace(context_scene=False, context_plan=False)
+    td = env.rollout(6, OneTwoPolicy(be, PolicyConfig(replan_every=4), LAYOUT), break_when_any_done=False)
+    assert _reasoning(td["next"][-1]) == GOOD.render()  # the state keeps what was generated
+    assert GOOD.plan and be.prefixes[1].endswith(GOOD.with_(scene=None, plan=()).render())
+    assert "Plan:" not in be.prefixes[1] and "Now I need to: Reach the goal." in be.prefixes[1]
+
+
 def test_human_text_is_appended_and_robot_question_reaches_the_human():
     env = _env(horizon=12)
     be = FakeBackend(

@@ -79,3 +79,46 @@ def test_train_sizing_fixed_steps_or_wall_time():
     for minutes, steps in ((None, None), (0, None), (None, 0)):
         with pytest.raises(ValueError, match="train_"):
             train_sizing(minutes, steps)
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("how", ["sigterm", "failure"])
+def test_run_jobs_leaves_no_child_running(how, tmp_path):
+    """A job runner stopped by SIGTERM, or by one of its jobs failing, terminates the others."""
+    import os
+    import signal
+    import time
+
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    touch = f"pathlib.Path({str(pids)!r}, str(os.getpid())).touch()"
+    sleeper = f"import os, time, pathlib; {touch}; time.sleep(99)"
+    cmds = [[sys.executable, "-c", sleeper]] * 2
+    if how == "failure":
+        cmds.append([sys.executable, "-c", "import time; time.sleep(2); raise SystemExit(3)"])
+    runner = (
+        "import sys; from pathlib import Path; from onetwovla.cli._jobs import run_jobs; "
+        f"run_jobs({cmds!r}, [Path({str(tmp_path)!r}, f'job{{i}}.log') for i in range({len(cmds)})], "
+        f"{len(cmds)}, 'test jobs')"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", runner], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    children = [int(p.name) for p in pids.iterdir()]
+    assert len(children) == 2 and all(_alive(c) for c in children)
+    if how == "sigterm":
+        os.kill(parent.pid, signal.SIGTERM)
+    _, err = parent.communicate(timeout=60)
+    assert parent.returncode != 0
+    assert ("stopped by signal" in err) if how == "sigterm" else ("test jobs failed" in err), err[-2000:]
+    assert not any(_alive(c) for c in children)

@@ -265,6 +265,12 @@ def test_context_scene_goes_from_the_sampler_into_the_model_config():
     assert model_config("tiny", tok, sampler, paper).context_scene
     with pytest.raises(ValueError, match="sample.context_scene"):
         model_config("tiny", tok, sampler, scfg, {"context_scene": True})
+    # the plan likewise (kept by default)
+    assert model_config("tiny", tok, sampler, scfg).context_plan is True
+    no_plan = _sample_config(compose(["sample.context_plan=false"]), "reasoning", 0)
+    assert no_plan.context_plan is False and model_config("tiny", tok, sampler, no_plan).context_plan is False
+    with pytest.raises(ValueError, match="sample.context_plan"):
+        model_config("tiny", tok, sampler, no_plan, {"context_plan": True})
 
 
 def test_reproduction_reuses_only_runs_of_its_own_step_count(tmp_path):
