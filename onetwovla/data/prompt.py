@@ -71,8 +71,9 @@ def context_text(
 ) -> ReasoningContent | str | None:
     """The reasoning in force as the prefix carries it: unchanged, or without its scene description
     (``keep_scene=False``, ``OneTwoVLAConfig.context_scene``) and/or its plan (``keep_plan=False``,
-    ``OneTwoVLAConfig.context_plan``: history, next step and dialogue remain). Text is parsed
-    leniently first; a next-step command (text without field labels) is left as it is."""
+    ``OneTwoVLAConfig.context_plan``: history, next step and dialogue remain; a plan without a next
+    step is kept, it is then the only command). Text is parsed leniently first; a next-step command
+    (text without field labels) is left as it is."""
     if (keep_scene and keep_plan) or reasoning is None:
         return reasoning
     content = reasoning
@@ -84,7 +85,7 @@ def context_text(
     changes: dict = {}
     if not keep_scene and content.scene is not None:
         changes["scene"] = None
-    if not keep_plan and content.plan:
+    if not keep_plan and content.plan and content.next_step is not None:
         changes["plan"] = ()
     return content.with_(**changes) if changes else reasoning
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from onetwovla.data import keys
+from onetwovla.data.reasoning import ReasoningContent
 from onetwovla.data.supervision import Case, SupervisionConfig, linear_prob, sample_spec
 from onetwovla.data.synthetic import grounding_annotation, long_horizon_annotation, vision_language_annotation
 
@@ -61,6 +62,17 @@ def test_prefix_can_leave_the_plan_out():
     assert f.context.next_step in short
     plan_only_out = f.prefix_text(keep_plan=False)
     assert "Plan:" not in plan_only_out and "Scene description:" in plan_only_out
+
+
+def test_context_keeps_a_plan_that_is_the_only_command():
+    from onetwovla.data.prompt import context_text
+
+    plan_only = ReasoningContent(scene="A cup.", plan=("Pick up the cup.",))
+    assert context_text(plan_only, keep_scene=False, keep_plan=False) == plan_only.with_(scene=None)
+    full = ReasoningContent(scene="A cup.", plan=("Pick up the cup.",), next_step="Pick up the cup.")
+    as_text = context_text(full.render(), keep_scene=True, keep_plan=False)
+    assert as_text == full.with_(plan=())
+    assert context_text("Pick up the cup.", keep_scene=False, keep_plan=False) == "Pick up the cup."
 
 
 def test_reason_on_stale_and_act_on_stale():
