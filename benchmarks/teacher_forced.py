@@ -3,7 +3,9 @@
 The env runs a held-out seed with the expert's own actions; the policy is called every step as in
 deployment (it reasons and acts on its own schedule, its state evolves), and each action chunk it
 proposes is compared with the expert's next ``H`` actions: the error is the distance between the
-end points of the two chunks' summed position deltas. The robot's states never leave the expert's
+end points of the two chunks' summed position deltas, and the gripper disagreement is the share of
+the chunk's steps whose width target is on the other side of half open from the expert's (closing
+where the expert keeps open, or the reverse). The robot's states never leave the expert's
 distribution, so differences between policies here are differences in what they predict, not in
 what their own mistakes lead to.
 
@@ -43,22 +45,25 @@ from bench_common import (  # noqa: E402
 
 def chunk_errors(
     run: str, method: str, task: str, seeds: list[int], shift: int = 0, reasoner: str | None = None
-) -> np.ndarray:
-    """End-point errors (m) of every chunk the policy proposes along expert-driven episodes
+) -> tuple[np.ndarray, np.ndarray]:
+    """End-point errors (m) of every chunk the policy proposes along expert-driven episodes, and
+    each chunk's share of steps whose gripper target disagrees with the expert's about open/closed
     (``reasoner``: System Two's run folder for ``method="dual_system"``)."""
+    from onetwovla.envs.base import MAX_WIDTH
     from onetwovla.eval.expert import ExpertDriven
 
     policy, layout = load_policy(run, method, task, reasoner)
     backend = policy.backend
     act, horizon = backend.act, backend.action_horizon
     expert: list[ExpertDriven] = []
-    proposed: list[tuple[int, np.ndarray]] = []  # (step, end point of the chunk's position deltas)
+    proposed: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, end point of the deltas, gripper)
 
     def recording_act(cache, state):
         if shift:
             cache = dataclasses.replace(cache, next_pos=cache.next_pos + shift)
         chunk = act(cache, state)
-        proposed.append((len(expert[0].actions), chunk[0, :, :3].sum(0).numpy()))
+        c = chunk[0].numpy()
+        proposed.append((len(expert[0].actions), c[:, :3].sum(0), c[:, -1].copy()))
         return chunk
 
     def wrap(env):
@@ -68,15 +73,19 @@ def chunk_errors(
 
     backend.act = recording_act
     errors: list[float] = []
+    gripper: list[float] = []
+    half = MAX_WIDTH / 2
     try:
         for driven in policy_episodes(policy, layout, task, seeds, wrap):
             done = np.asarray(driven.actions)
-            for t, end in proposed:
+            for t, end, width in proposed:
                 if t + horizon <= len(done):
-                    errors.append(float(np.linalg.norm(end - done[t : t + horizon, :3].sum(0))))
+                    ref = done[t : t + horizon]
+                    errors.append(float(np.linalg.norm(end - ref[:, :3].sum(0))))
+                    gripper.append(float(np.mean((width < half) != (ref[:, -1] < half))))
     finally:
         backend.act = act
-    return np.asarray(errors)
+    return np.asarray(errors), np.asarray(gripper)
 
 
 def main() -> None:
@@ -100,16 +109,18 @@ def main() -> None:
         f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}, the scripted expert drives the robot;"
         f" action-token position shift {args.position_shift}",
         "",
-        "| method | run | chunks | median error (cm) | mean (cm) | 90th percentile (cm) |",
-        "|---|---|---|---|---|---|",
+        "| method | run | chunks | median error (cm) | mean (cm) | 90th percentile (cm)"
+        " | gripper disagreement |",
+        "|---|---|---|---|---|---|---|",
     )
     for spec in args.runs:
         method, sep, run = spec.partition("=")
         if not sep:
             p.error(f"run {spec!r}: expected method=path")
         torch.manual_seed(args.seed)  # the flow noise: every run draws the same
-        e = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner) * 100
-        stats = f"{np.median(e):.2f} | {e.mean():.2f} | {np.percentile(e, 90):.2f}"
+        e, g = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner)
+        e = e * 100
+        stats = f"{np.median(e):.2f} | {e.mean():.2f} | {np.percentile(e, 90):.2f} | {100 * g.mean():.1f}%"
         rep.add(f"| {method} | {run} | {len(e)} | {stats} |")
     rep.write()
 

@@ -204,12 +204,28 @@ def _robot_rows(source: FrameSource) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
+def _frame_weights(ann: EpisodeAnnotation, reasoning_weight: float) -> np.ndarray:
+    """Per-frame draw weights of one robot episode: ``reasoning_weight`` inside reasoning intervals."""
+    w = np.ones(ann.num_frames, np.float64)
+    for iv in ann.intervals:
+        if iv.is_reasoning:
+            w[iv.start : iv.end] = reasoning_weight
+    return w
+
+
 # ---------------------------------------------------------------------- sampler
 class MixtureSampler(Sampler):
     """Draws storage indices: vision-language rows with probability ``vl_ratio``, robot rows
     otherwise (uniformly within each group). Pure numpy/torch: no compiled extension needed."""
 
-    def __init__(self, robot_rows: np.ndarray, vl_rows: np.ndarray, vl_ratio: float, seed: int = 0):
+    def __init__(
+        self,
+        robot_rows: np.ndarray,
+        vl_rows: np.ndarray,
+        vl_ratio: float,
+        seed: int = 0,
+        robot_weights: np.ndarray | None = None,
+    ):
         super().__init__()
         if not 0.0 <= vl_ratio <= 1.0:
             raise ValueError(f"vl_ratio={vl_ratio} must be in [0, 1]")
@@ -221,6 +237,19 @@ class MixtureSampler(Sampler):
         self.vl_rows = torch.as_tensor(vl_rows, dtype=torch.int64)
         self.vl_ratio = float(vl_ratio)
         self.rng = np.random.default_rng(seed)
+        self._robot_cdf = None  # None: uniform over the robot rows
+        if robot_weights is not None:
+            w = np.asarray(robot_weights, dtype=np.float64)
+            if w.shape != (len(robot_rows),) or not (w > 0).all():
+                raise ValueError(f"robot_weights: {len(robot_rows)} positive weights expected, got {w.shape}")
+            if not np.all(w == w[0]):
+                self._robot_cdf = np.cumsum(w) / w.sum()
+
+    def _robot_draw(self, n: int) -> np.ndarray:
+        if self._robot_cdf is None:
+            return self.rng.integers(len(self.robot_rows), size=n)
+        i = np.searchsorted(self._robot_cdf, self.rng.random(n), side="right")
+        return np.minimum(i, len(self.robot_rows) - 1)
 
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         n_vl = (
@@ -229,7 +258,7 @@ class MixtureSampler(Sampler):
             else (batch_size if self.vl_ratio == 1 else 0)
         )
         r = (
-            self.robot_rows[torch.as_tensor(self.rng.integers(len(self.robot_rows), size=batch_size - n_vl))]
+            self.robot_rows[torch.as_tensor(self._robot_draw(batch_size - n_vl))]
             if (batch_size - n_vl)
             else torch.zeros(0, dtype=torch.int64)
         )
@@ -279,10 +308,17 @@ class SampleConfig:
     context_plan: bool = True
     """Keep the plan of the reasoning in force in the prefix (the paper's layout); ``False``: its
     history, next step and dialogue only. ``OneTwoVLAConfig.context_plan`` follows it."""
+    reasoning_frame_weight: float = 1.0
+    """Robot frames inside reasoning intervals are drawn this many times as often as the others
+    (1: every robot frame alike, as the authors sample). A reasoning interval spans the few frames
+    the robot holds still at a reasoning point, so decisions to reason at rare points (a failure,
+    about 1.6% of ``hotpot_regrasp``'s frames) get few samples; a weight above 1 gives them more."""
     seed: int = 0
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
     def __post_init__(self) -> None:
+        if not self.reasoning_frame_weight > 0:
+            raise ValueError(f"SampleConfig.reasoning_frame_weight={self.reasoning_frame_weight} must be > 0")
         if self.action_horizon < 1:
             raise ValueError(f"SampleConfig.action_horizon={self.action_horizon} must be >= 1")
         if (
@@ -339,7 +375,7 @@ class TrainingSampler:
         ep_key = np.zeros(n_total, np.int64)  # index into self._episodes
         frame = np.zeros(n_total, np.int64)
         self._episodes: list[tuple[int, EpisodeAnnotation]] = []  # (source index, annotation)
-        robot_rows, vl_rows = [], []
+        robot_rows, vl_rows, robot_w = [], [], []
         offset = 0
         for si, src in enumerate(self.sources):
             for ann, (s, e) in zip(src.annotations, src.bounds):
@@ -349,6 +385,8 @@ class TrainingSampler:
                 frame[g0:g1] = np.arange(e - s)
                 self._episodes.append((si, ann))
                 (vl_rows if ann.vision_language else robot_rows).append(np.arange(g0, g1))
+                if not ann.vision_language:
+                    robot_w.append(_frame_weights(ann, cfg.reasoning_frame_weight))
             offset += len(src)
         self._ep_start, self._ep_end, self._ep_key, self._frame = ep_start, ep_end, ep_key, frame
         robot_idx = np.concatenate(robot_rows) if robot_rows else np.zeros(0, np.int64)
@@ -363,7 +401,15 @@ class TrainingSampler:
             # compilable=True keeps the counters as plain ints instead of multiprocessing Values
             storage=LazyMemmapStorage(n_total, scratch_dir=str(sdir), compilable=True),
             writer=RoundRobinWriter(compilable=True),
-            sampler=MixtureSampler(robot_idx, vl_idx, cfg.vl_ratio, seed=cfg.seed),
+            sampler=MixtureSampler(
+                robot_idx,
+                vl_idx,
+                cfg.vl_ratio,
+                seed=cfg.seed,
+                robot_weights=np.concatenate(robot_w)
+                if robot_w and cfg.reasoning_frame_weight != 1
+                else None,  # noqa: E501
+            ),
             batch_size=None,
         )
         for src in self.sources:

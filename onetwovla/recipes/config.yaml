@@ -26,6 +26,7 @@ sample:                                    # onetwovla.data.samples.SampleConfig
   max_suffix_len: 160
   context_scene: false                     # the prefix's R without its scene description (README, "Notes on choices")
   context_plan: true                       # false: the prefix's R without its plan (history, next step, dialogue)
+  reasoning_frame_weight: 1.0              # >1: frames of reasoning intervals drawn that many times as often
 
 train:                                     # onetwovla.train.TrainConfig (CPU-sized; authors: TrainConfig.authors())
   steps: 3000

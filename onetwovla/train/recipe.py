@@ -247,7 +247,8 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         [train_src] if vl_src is None else [train_src, vl_src], tok, scfg, scratch_dir=scratch / "train"
     )
     # validation: held-out robot episodes (a separate vision-language source has no held-out part)
-    val_cfg = replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects)
+    # (every held-out frame alike: the validation loss stays comparable across reasoning_frame_weight)
+    val_cfg = replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects, reasoning_frame_weight=1.0)
     if vl_src is not None:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")

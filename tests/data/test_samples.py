@@ -252,3 +252,24 @@ def test_subset(robot_source):
     assert [a.episode for a in sub.annotations] == [2, 0] and len(sub) == 90
     np.testing.assert_array_equal(sub.action[:30, 0], 2000 + np.arange(30))
     assert sub.bounds.tolist() == [[0, 30], [30, 90]]
+
+
+def _in_reasoning(ep: int, t: int) -> bool:
+    return any(iv.is_reasoning and iv.start <= t < iv.end for iv in ANNS[ep].intervals)
+
+
+@pytest.mark.parametrize("weight", [1.0, 4.0])
+def test_reasoning_frames_are_drawn_with_their_weight(tok, robot_source, weight):
+    n_reason = sum(_in_reasoning(a.episode, t) for a in ANNS for t in range(a.num_frames))
+    n_all = sum(a.num_frames for a in ANNS)
+    expected = weight * n_reason / (weight * n_reason + n_all - n_reason)
+    s = TrainingSampler([robot_source], tok, SampleConfig(seed=5, reasoning_frame_weight=weight))
+    drawn = [s.sample(500) for _ in range(8)]
+    hits = [_in_reasoning(int(b[keys.EPISODE][i]), int(b[keys.FRAME][i])) for b in drawn for i in range(500)]
+    share, sd = float(np.mean(hits)), (expected * (1 - expected) / len(hits)) ** 0.5
+    assert 0 < n_reason < n_all and abs(share - expected) < 4 * sd, (share, expected)
+
+
+def test_reasoning_frame_weight_must_be_positive():
+    with pytest.raises(ValueError, match="reasoning_frame_weight"):
+        SampleConfig(reasoning_frame_weight=0.0)
