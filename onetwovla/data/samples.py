@@ -216,7 +216,8 @@ def _frame_weights(ann: EpisodeAnnotation, reasoning_weight: float) -> np.ndarra
 # ---------------------------------------------------------------------- sampler
 class MixtureSampler(Sampler):
     """Draws storage indices: vision-language rows with probability ``vl_ratio``, robot rows
-    otherwise (uniformly within each group). Pure numpy/torch: no compiled extension needed."""
+    otherwise (uniformly within each group, or robot rows by ``robot_weights``). Pure numpy/torch:
+    no compiled extension needed."""
 
     def __init__(
         self,
@@ -390,6 +391,7 @@ class TrainingSampler:
             offset += len(src)
         self._ep_start, self._ep_end, self._ep_key, self._frame = ep_start, ep_end, ep_key, frame
         robot_idx = np.concatenate(robot_rows) if robot_rows else np.zeros(0, np.int64)
+        robot_weights = np.concatenate(robot_w) if robot_w and cfg.reasoning_frame_weight != 1 else None
         vl_idx = np.concatenate(vl_rows) if vl_rows else np.zeros(0, np.int64)
 
         # replay buffer over all frames ------------------------------------------------------
@@ -406,9 +408,7 @@ class TrainingSampler:
                 vl_idx,
                 cfg.vl_ratio,
                 seed=cfg.seed,
-                robot_weights=np.concatenate(robot_w)
-                if robot_w and cfg.reasoning_frame_weight != 1
-                else None,  # noqa: E501
+                robot_weights=robot_weights,
             ),
             batch_size=None,
         )
