@@ -166,10 +166,17 @@ def load_policy(run: str, method: str, task: str, reasoner: str | None = None):
 
 
 def policy_episodes(
-    policy, layout, task: str, seeds: Sequence[int], wrap: Callable, seed_torch: bool = False
+    policy,
+    layout,
+    task: str,
+    seeds: Sequence[int],
+    wrap: Callable,
+    seed_torch: bool = False,
+    env_kwargs: dict | None = None,
 ):
-    """Roll ``policy`` out for one episode per seed (one env, ``wrap(gym_env)`` around it; with
-    ``seed_torch`` the torch RNG is seeded with the episode seed) and yield the wrapper after each."""
+    """Roll ``policy`` out for one episode per seed (one env built with ``env_kwargs``,
+    ``wrap(gym_env)`` around it; with ``seed_torch`` the torch RNG is seeded with the episode seed)
+    and yield the wrapper after each."""
     import onetwovla.envs
     from onetwovla.policy.env import make_env
 
@@ -182,7 +189,9 @@ def policy_episodes(
     for seed in seeds:
         if seed_torch:
             torch.manual_seed(seed)
-        env = make_env(onetwovla.envs.env_id(task), layout, seeds=[seed], gym_wrappers=[keep])
+        env = make_env(
+            onetwovla.envs.env_id(task), layout, seeds=[seed], env_kwargs=env_kwargs, gym_wrappers=[keep]
+        )
         try:
             env.rollout(holder[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
             yield holder[0]

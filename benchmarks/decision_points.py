@@ -34,18 +34,18 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines, load_policy  # noqa: E402
+from bench_common import RESULTS_DIR, Report, header_lines, load_policy, policy_episodes  # noqa: E402
 
 
 def decisions_by_point(
     run: str, task: str, seeds: list[int], env_kwargs: dict
 ) -> dict[str, list[tuple[int, float]]]:
-    """``{kind: [(decided BOR?, P(BOR)), ...]}`` over the policy's decisions on expert-driven episodes."""
-    import onetwovla.envs
+    """``{kind: [(decided BOR?, P(BOR)), ...]}`` on expert-driven episodes: one entry per reasoning
+    point of that kind (BOR decided at least once in its window, the window's highest P(BOR)), and
+    under ``"acting"`` one per decision outside every window."""
     from onetwovla.data import keys
     from onetwovla.envs.experts import PAUSE
     from onetwovla.eval.expert import ExpertDriven
-    from onetwovla.policy.env import make_env
 
     policy, layout = load_policy(run, "onetwovla", task)
     backend = policy.backend
@@ -68,15 +68,8 @@ def decisions_by_point(
     out: dict[str, list[tuple[int, float]]] = collections.defaultdict(list)
     backend.decide = recording_decide
     try:
-        for seed in seeds:
-            env = make_env(
-                onetwovla.envs.env_id(task), layout, seeds=[seed], env_kwargs=env_kwargs, gym_wrappers=[wrap]
-            )
-            try:
-                env.rollout(driven[0].unwrapped.default_max_steps, policy, break_when_any_done=True)
-            finally:
-                env.close()
-            points = [(int(p["frame"]), p["kind"]) for p in driven[0].unwrapped.reasoning_points]
+        for ep in policy_episodes(policy, layout, task, seeds, wrap, env_kwargs=env_kwargs):
+            points = [(int(p["frame"]), p["kind"]) for p in ep.unwrapped.reasoning_points]
             windows: dict[int, list[tuple[int, float]]] = {i: [] for i in range(len(points))}
             for frame, d, p in taken:
                 inside = [i for i, (f, _) in enumerate(points) if f <= frame < f + PAUSE]
