@@ -187,7 +187,7 @@ def model_config(
         if name in over and bool(over[name]) != getattr(sample_cfg, name):
             raise ValueError(
                 f"model.overrides.{name}: the prefix layout is the sampler's; set sample.{name} "
-                f"(+sample.{name}=false) and the model follows it"
+                f"(sample.{name}=false) and the model follows it"
             )
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
