@@ -89,7 +89,8 @@ def matched_config(
     tokenizer: OneTwoTokenizer, vision_depth: int, horizon: int, steps: int
 ) -> OneTwoVLAConfig:
     """The tiny OneTwoVLA with a SigLIP-style tower (16 px patches: 16 tokens per 64 px camera, as
-    many as the tiny CNN gives) and no reference images, i.e. exactly what pi0 can express."""
+    many as the tiny CNN gives), no reference images and no state token in the prefix, i.e. exactly
+    what pi0 can express."""
     vision = VisionConfig(
         kind="siglip", patch_size=16, width=128, depth=vision_depth, mlp_dim=512, num_heads=4
     )
@@ -97,6 +98,7 @@ def matched_config(
         obs_mode="pixels",
         vision=vision,
         use_reference=False,
+        state_token=False,
         num_cameras=2,
         image_size=64,
         action_horizon=horizon,

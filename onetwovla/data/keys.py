@@ -13,6 +13,8 @@ key                            dtype    shape                   meaning
 ``observation.objects``        float32  (B, K, D_obj)           object-centric rows at t (layout below)
 ``observation.ref_objects``    float32  (B, K, D_obj)           object rows at the reference frame
 ``observation.state``          float32  (B, T_s, D_s)           proprio, oldest first, last row = s_t
+``observation.state_is_pad``   bool     (B,)                    optional: True where a sample has no proprio
+                                                                (vision-language; masks the prefix's state token)
 ``prefix.tokens``              int64    (B, L_p)                [BOS] instruction, interaction, R [EOP]; PAD right
 ``prefix.mask``                bool     (B, L_p)                True on real prefix tokens
 ``suffix.tokens``              int64    (B, L_s)                decision token ([BOR]/[BOA]) then reasoning [EOS]
@@ -48,6 +50,7 @@ REF_IMAGES = "observation.ref_images"
 OBJECTS = "observation.objects"
 REF_OBJECTS = "observation.ref_objects"
 STATE = "observation.state"
+STATE_IS_PAD = "observation.state_is_pad"
 
 # text
 PREFIX_TOKENS = "prefix.tokens"

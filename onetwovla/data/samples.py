@@ -585,6 +585,7 @@ class TrainingSampler:
                 keys.OBJECTS: objects[:b],
                 keys.REF_OBJECTS: objects[b:],
                 keys.STATE: state,
+                keys.STATE_IS_PAD: no_state,
                 keys.PREFIX_TOKENS: prefix,
                 keys.PREFIX_MASK: prefix_mask,
                 keys.SUFFIX_TOKENS: suffix,

@@ -135,6 +135,13 @@ class OneTwoVLAConfig:
     context_plan: bool = True
     """Keep the plan of the reasoning in force in the prefix (the paper's layout). ``False``: the
     prefix's R holds history, next step and dialogue only (the plan is still generated)."""
+    state_token: bool = False
+    """Also put the current proprio state s_t in the prefix, as one observation token after the
+    observation rows or images (a linear map of the normalised state). pi0 gives the state to the
+    action expert only, so the decision and the reasoning read the robot from the cameras, where
+    the wrist view shows the gripper; object rows hold no gripper, and without this token the
+    decision head cannot see that a grasp closed on nothing. ``tiny`` and ``tiny_pixels`` turn it
+    on; pi0 checkpoints have no such token (``pi0`` leaves it off)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     num_cameras: int = 2
@@ -271,7 +278,7 @@ class OneTwoVLAConfig:
             n += n_frames * self.num_cameras * self.vision.tokens_per_image(self.image_size)
         if self.uses_objects:
             n += n_frames * self.max_objects
-        return n
+        return n + int(self.state_token)
 
     @property
     def special_ids(self) -> dict[str, int]:
@@ -280,7 +287,9 @@ class OneTwoVLAConfig:
     # ------------------------------------------------------------------ named sizes
     @classmethod
     def tiny(cls, **overrides: Any) -> OneTwoVLAConfig:
-        """CPU default: object tokens, width-128 4-layer backbone, width-64 expert (~1.5 M params)."""
+        """CPU default: object tokens and the state token, width-128 4-layer backbone, width-64
+        expert (~1.5 M params)."""
+        overrides.setdefault("state_token", True)
         return cls(**overrides)
 
     @classmethod
@@ -288,6 +297,7 @@ class OneTwoVLAConfig:
         """The tiny model reading two 64 px cameras through the small CNN (FiLM on by default)."""
         overrides.setdefault("obs_mode", "pixels")
         overrides.setdefault("vision", VisionConfig(kind="cnn", film=film))
+        overrides.setdefault("state_token", True)
         return cls(**overrides)
 
     @classmethod

@@ -3,7 +3,7 @@
 Paper Sec. 3.1 and Fig. 3, instantiated on pi0. The token sequence of one sample is::
 
     backbone tokens                                                   action-expert tokens
-    [ obs (current, reference) | [BOS] text [EOP] pad ] [ [BOR] reasoning [EOS] pad ] [ s | a_1 .. a_H ]
+    [ obs (current, reference), s | [BOS] text [EOP] pad ] [ [BOR] reasoning [EOS] pad ] [ s | a_1 .. a_H ]
       prefix: bidirectional                               suffix: causal, sees prefix    see prefix + block
 
 The prefix never sees the suffix text or the state/action tokens; state/action tokens never see
@@ -142,6 +142,8 @@ class OneTwoVLA(nn.Module):
             self.vision_projector = nn.Linear(self.vision.out_dim, b.width)
         if config.uses_objects:
             self.objects = ObjectEncoder(config.object_dim, config.num_object_categories, b.width)
+        if config.state_token:
+            self.state_token = nn.Linear(config.state_dim, b.width)
         self.register_buffer("state_mean", torch.zeros(config.state_dim))
         self.register_buffer("state_std", torch.ones(config.state_dim))
         self.register_buffer("action_mean", torch.zeros(config.action_dim))
@@ -282,6 +284,13 @@ class OneTwoVLA(nn.Module):
                 tok, m = self.objects(rows, frame, obj_key)
                 parts.append(tok)
                 masks.append(m)
+        if c.state_token:
+            state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+            parts.append(self.state_token(state)[:, None])
+            if keys.STATE_IS_PAD in td.keys():
+                masks.append(~td.get(keys.STATE_IS_PAD).bool().reshape(B, 1))
+            else:
+                masks.append(torch.ones((B, 1), dtype=torch.bool, device=state.device))
         parts.append(self.backbone.embed(tokens))
         masks.append(tmask)
         n_obs = sum(p.shape[1] for p in parts[:-1])

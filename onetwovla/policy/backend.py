@@ -106,7 +106,7 @@ class ModelBackend:
         """Encode the prefix once; returns ``(cache, n_prefix_tokens (N,))``."""
         dev = next(self.model.parameters()).device
         tokens, mask = self._prefix(texts)
-        d = {keys.PREFIX_TOKENS: tokens, keys.PREFIX_MASK: mask}
+        d = {keys.PREFIX_TOKENS: tokens, keys.PREFIX_MASK: mask, keys.STATE: obs.state.float()}
         if self.cfg.uses_objects:
             d[keys.OBJECTS] = obs.objects.float()
             d[keys.REF_OBJECTS] = obs.ref_objects.float()

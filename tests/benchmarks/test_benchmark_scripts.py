@@ -108,3 +108,32 @@ def test_reasoning_oracle_swaps_location_words_as_whole_words():
     )
     assert swap_locations(swap_locations(text)) == text
     assert swap_locations("A bright lamp.") == "A bright lamp."  # "right" inside a word stays
+
+
+def test_decision_frames_files_frames_by_interval_kind():
+    from decision_frames import frames_around
+
+    from onetwovla.data.annotation import EpisodeAnnotation, Interval
+    from onetwovla.data.reasoning import ReasoningContent as R
+
+    first, grasp = R(next_step="Grasp the beef."), R(scene="Beef. But I fail to grasp the beef.")
+    done = R(scene="The beef is in the strainer.", next_step="Lift the strainer.")
+    ann = EpisodeAnnotation(
+        episode=0,
+        num_frames=22,
+        instruction="Dip the beef.",
+        intervals=(
+            Interval("reasoning", 0, 3, updated=first),
+            Interval("acting", 3, 10, reasoning=first, reference=(0, 3)),
+            Interval("reasoning", 10, 13, reasoning=first, updated=grasp, reference=(0, 3)),
+            Interval("acting", 13, 20, reasoning=grasp, reference=(10, 13)),
+            Interval("reasoning", 20, 22, reasoning=grasp, updated=done, reference=(10, 13)),
+        ),
+    )
+    rows = frames_around([ann], [(100, 122)], before=4)  # the episode's frames are rows 100..121
+    assert rows == {
+        ("failure", "inside"): [110, 111, 112],
+        ("failure", "before"): [106, 107, 108, 109],
+        ("subtask", "inside"): [120, 121],
+        ("subtask", "before"): [116, 117, 118, 119],
+    }  # the first (forced) reasoning is left out

@@ -80,8 +80,9 @@ def test_batch_schema(tok, robot_source):
         assert b[k].shape[0] == 32 and b[k].ndim == 2
     for k in (keys.DECISION, keys.CASE, keys.EPISODE, keys.FRAME, keys.SOURCE):
         assert b[k].dtype == torch.int64 and b[k].shape == (32,)
-    for k in (keys.ACTION_MASK, keys.ACTION_FROZEN, keys.STATE_HISTORY_DROPPED):
+    for k in (keys.ACTION_MASK, keys.ACTION_FROZEN, keys.STATE_HISTORY_DROPPED, keys.STATE_IS_PAD):
         assert b[k].dtype == torch.bool
+    assert not b[keys.STATE_IS_PAD].any()
 
 
 def test_values_follow_the_rules(tok, robot_source):
@@ -194,6 +195,7 @@ def test_vision_language_mixture(tok, robot_source, vl_source):
     assert (b[keys.CASE][vl] == Case.VISION_LANGUAGE).all() and (b[keys.DECISION][vl] == keys.BOR).all()
     assert b[keys.ACTION_IS_PAD][vl].all() and not b[keys.ACTION_MASK][vl].any()
     assert (b[keys.STATE][vl] == 0).all() and (b[keys.ACTION][vl] == 0).all()
+    assert torch.equal(b[keys.STATE_IS_PAD], vl)  # the model masks their prefix state token
     assert (b[keys.SOURCE][vl] == 1).all()
     # object rows of the smaller source are zero-padded to the largest K
     assert (b[keys.OBJECTS][vl][:, 2] == 0).all()

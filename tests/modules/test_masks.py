@@ -1,8 +1,11 @@
 """Attention structure: the prefix never sees the suffix; state/action never see suffix text."""
 
+import dataclasses
+
 import torch
 
 from onetwovla.data import keys
+from onetwovla.modules import OneTwoVLA
 from onetwovla.modules.model import OUT_DECISION_LOGITS, OUT_FLOW_PRED, OUT_SUFFIX_HIDDEN
 
 
@@ -36,12 +39,40 @@ def test_perturbing_suffix_state_or_action_leaves_prefix_outputs(model, cfg):
     torch.testing.assert_close(out[OUT_FLOW_PRED], base[OUT_FLOW_PRED], rtol=0, atol=1e-6)
 
     changed = td.clone()
-    changed[keys.STATE] += 3.0
+    # the prefix's state token reads s_t (the last row) only; the history rows are the expert's
+    changed[keys.STATE][:, :-1] += 3.0
     changed[keys.ACTION] += 3.0
     out = _run(model, changed, noise + 1.0, time * 0.2)
     torch.testing.assert_close(out[OUT_DECISION_LOGITS], base[OUT_DECISION_LOGITS], rtol=0, atol=1e-6)
     torch.testing.assert_close(out[OUT_SUFFIX_HIDDEN], base[OUT_SUFFIX_HIDDEN], rtol=0, atol=1e-6)
     assert not torch.allclose(out[OUT_FLOW_PRED], base[OUT_FLOW_PRED])
+
+
+def test_state_token_feeds_the_decision_unless_padded(cfg):
+    assert cfg.state_token  # the tiny recipes' layout
+    torch.manual_seed(0)
+    model = OneTwoVLA(cfg).eval()
+    td = _batch(cfg)
+    B = td.batch_size[0]
+    noise, time = torch.randn(B, cfg.action_horizon, cfg.action_dim), torch.full((B,), 0.5)
+    base = _run(model, td, noise, time)
+    changed = td.clone()
+    changed[keys.STATE][:, -1, -1] += 3.0  # the gripper opening of s_t
+    out = _run(model, changed, noise, time)
+    assert not torch.allclose(out[OUT_DECISION_LOGITS], base[OUT_DECISION_LOGITS])
+    # a sample without proprio (vision-language) masks the token: s_t no longer reaches the prefix
+    padded = td.clone()
+    padded[keys.STATE_IS_PAD] = torch.ones(B, dtype=torch.bool)
+    a = _run(model, padded, noise, time)
+    padded[keys.STATE][:, -1] += 3.0
+    b = _run(model, padded, noise, time)
+    torch.testing.assert_close(a[OUT_DECISION_LOGITS], b[OUT_DECISION_LOGITS], rtol=0, atol=1e-6)
+    torch.testing.assert_close(a[OUT_SUFFIX_HIDDEN], b[OUT_SUFFIX_HIDDEN], rtol=0, atol=1e-6)
+    # without the token the prefix ignores the state entirely (pi0's layout)
+    off = OneTwoVLA(dataclasses.replace(cfg, state_token=False)).eval()
+    assert off.config.num_obs_tokens == cfg.num_obs_tokens - 1
+    x, y = _run(off, td, noise, time), _run(off, changed, noise, time)
+    torch.testing.assert_close(x[OUT_DECISION_LOGITS], y[OUT_DECISION_LOGITS], rtol=0, atol=1e-6)
 
 
 def test_suffix_text_is_causal(model, cfg):
@@ -93,7 +124,8 @@ def test_gradients_obey_the_mask(model, cfg):
     out = model(td, noise=noise, time=torch.full((B,), 0.5))
     emb = model.backbone.embed_tokens.weight
 
-    # prefix outputs: no gradient to suffix-only token rows, to the state or to the noisy actions
+    # prefix outputs: no gradient to suffix-only token rows, to the state history (the state token
+    # reads s_t, the last row) or to the noisy actions
     g_emb, g_state, g_noise = torch.autograd.grad(
         out[OUT_DECISION_LOGITS].sum(),
         [emb, state, noise],
@@ -103,7 +135,8 @@ def test_gradients_obey_the_mask(model, cfg):
     )
     assert g_emb[200:300].abs().max() == 0
     assert g_emb[6:100].abs().max() > 0
-    assert g_state.abs().max() == 0 and g_noise.abs().max() == 0
+    assert g_state[:, :-1].abs().max() == 0 and g_noise.abs().max() == 0
+    assert g_state[:, -1].abs().max() > 0
 
     # suffix text: sees the prefix and itself, never the state/action tokens
     g_emb, g_state, g_noise = torch.autograd.grad(
@@ -114,7 +147,7 @@ def test_gradients_obey_the_mask(model, cfg):
         retain_graph=True,
     )
     assert g_emb[200:300].abs().max() > 0
-    assert g_state.abs().max() == 0 and g_noise.abs().max() == 0
+    assert g_state[:, :-1].abs().max() == 0 and g_noise.abs().max() == 0
 
     # state/action tokens: see the prefix, never the suffix text
     g_emb, g_state = torch.autograd.grad(
