@@ -200,6 +200,16 @@ def model_config(
     return makers[size](**derived).with_tokenizer(tok)
 
 
+def model_overrides(cfg: Mapping) -> dict:
+    """``OneTwoVLAConfig`` overrides of a recipe: the method file's ``model_overrides`` (the
+    baselines keep pi0's layout: ``state_token: false``), then ``model.overrides`` (the command
+    line's ``+model.overrides.<field>=``): later wins."""
+    return {
+        **dict(cfg.get("method", {}).get("model_overrides") or {}),
+        **dict(cfg.get("model", {}).get("overrides") or {}),
+    }
+
+
 def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:
     """The sampler options of a recipe. Supervision rules come from the method file, then the task
     file, then ``sample.supervision`` (the command line's ``+sample.supervision.<rule>=``): later wins."""
@@ -253,9 +263,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")
 
-    mcfg = model_config(
-        cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, cfg.get("model", {}).get("overrides")
-    )
+    mcfg = model_config(cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, model_overrides(cfg))
     torch.manual_seed(tcfg.seed)  # the initial weights follow the run's seed (a resumed run loads its own)
     model = OneTwoVLA(mcfg)
     model.set_normalization(sampler.stats())

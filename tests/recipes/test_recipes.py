@@ -73,6 +73,16 @@ def test_two_fresh_runs_with_one_seed_train_the_same(hotpot_dataset, tmp_path):
 
 
 @pytest.mark.slow
+def test_baselines_keep_pi0s_layout_without_the_state_token():
+    from onetwovla.train.recipe import model_overrides
+
+    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: the token is on
+    for method in ("flat", "dual_system"):
+        assert model_overrides(compose([f"method={method}"])) == {"state_token": False}
+        on = compose([f"method={method}", "+model.overrides.state_token=true"])
+        assert model_overrides(on) == {"state_token": True}  # the command line wins
+
+
 def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
     torch.set_num_threads(1)
     for method in ("onetwovla", "flat", "dual_system"):  # dual_system reads the onetwovla run
@@ -87,6 +97,8 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
             assert results[0].num_reasoning >= 1  # reasoning is forced at the start
         if method == "flat":
             assert results[0].num_reasoning == 0
+        saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
+        assert saved["state_token"] is (method == "onetwovla")
 
 
 def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):
