@@ -110,6 +110,9 @@ class EpisodeResult:
     num_truncated: int = 0
     """Generated reasoning that repeated a field label (no end token) and was read up to the repeat."""
     num_forced_act: int = 0
+    claimed_finished: bool = False
+    """The policy's reasoning said the task was complete (``policy.finished``: it then stands
+    still, Algorithm 1's loop condition); with ``success`` False, a false finish."""
     reasoning_time_s: float = 0.0
     reasoning_wall_s: float = 0.0
     completion_time_s: float = 0.0

@@ -247,6 +247,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         num_unparseable=int(g(L.NUM_UNPARSEABLE)),
         num_truncated=int(g(L.NUM_TRUNCATED)),
         num_forced_act=int(g(L.NUM_FORCED_ACT)),
+        claimed_finished=bool(g(L.FINISHED)),
         reasoning_time_s=reasoning_time,
         reasoning_wall_s=float(g(L.REASONING_WALL)),
         completion_time_s=completion,

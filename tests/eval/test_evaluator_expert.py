@@ -10,6 +10,7 @@ from onetwovla.envs.rollout import run_expert
 from onetwovla.eval import EvalConfig, evaluate
 from onetwovla.eval.expert import ExpertDriven, NullPolicy
 from onetwovla.policy import StateLayout
+from onetwovla.policy import layout as L
 
 pytestmark = pytest.mark.slow
 
@@ -33,12 +34,35 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     assert [r.success for r in results] == direct
     assert summary["success_rate"] == pytest.approx(sum(direct) / len(direct))
     assert summary["success_rate"] >= 0.75
+    assert not any(r.claimed_finished for r in results) and summary["false_finishes"] == 0
     if kwargs.get("interaction"):  # the human asks, the robot asks back, the human answers
         assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
     elif task == "Hotpot":
         assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
         assert all(r.subtasks >= 3 for r in results if r.success)
     assert results[0].video and (tmp_path / "videos").is_dir()
+
+
+class ClaimsFinished(NullPolicy):
+    """Writes the adaptive policy's "R said the task is done" flag, as it would after such reasoning."""
+
+    def forward(self, td):
+        td.set(L.FINISHED, torch.ones(td.batch_size, dtype=torch.bool))
+        return super().forward(td)
+
+
+def test_evaluator_reads_the_policy_finished_flag():
+    """Each episode records whether the policy had declared the task done when it ended; the
+    summary counts the failed ones among them as false finishes."""
+    torch.set_num_threads(1)
+    cfg = EvalConfig(task="GroundingSingle", episodes=2, num_envs=1)
+    env = gym.make(cfg.env_id)
+    layout = StateLayout(
+        max_objects=env.unwrapped.num_objects, object_dim=env.observation_space["objects"].shape[1]
+    )
+    summary, results = evaluate(ClaimsFinished(), layout, cfg, wrappers=[ExpertDriven])
+    assert [r.claimed_finished for r in results] == [True, True]
+    assert summary["false_finishes"] == sum(not r.success for r in results)
 
 
 def test_expert_driven_records_the_actions_it_executes():

@@ -111,6 +111,16 @@ def test_summary_metrics_and_table(tmp_path):
         summarize([])
 
 
+def test_false_finishes_are_failed_episodes_that_claimed_done():
+    rs = [_r(True, claimed_finished=True), _r(False, claimed_finished=True), _r(False), _r(False)]
+    s = summarize(rs)
+    assert s["false_finishes"] == 1
+    assert "| T | onetwovla | 1/4 (25%; 95% CI 5-70%; 1 stopped on a false finish) |" in markdown_table(
+        {"onetwovla": {"T": s}}
+    )
+    assert "false finish" not in markdown_table({"onetwovla": {"T": summarize(rs[2:])}})
+
+
 def test_annotated_frames_make_an_mp4(tmp_path):
     img = np.zeros((16, 16, 3), np.uint8)
     frame = annotate(
