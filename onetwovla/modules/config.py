@@ -140,8 +140,9 @@ class OneTwoVLAConfig:
     observation rows or images (a linear map of the normalised state). pi0 gives the state to the
     action expert only, so the decision and the reasoning read the robot from the cameras, where
     the wrist view shows the gripper; object rows hold no gripper, and without this token the
-    decision head cannot see that a grasp closed on nothing. ``tiny`` and ``tiny_pixels`` turn it
-    on; pi0 checkpoints have no such token (``pi0`` leaves it off)."""
+    decision head cannot see that a grasp closed on nothing. Off by default (pi0's layout, and
+    pi0 checkpoints have no such token): in closed loop on Hotpot it did not raise success and it
+    lets the decision read a missed strainer grasp as a finished task (see the README)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     num_cameras: int = 2
@@ -287,9 +288,7 @@ class OneTwoVLAConfig:
     # ------------------------------------------------------------------ named sizes
     @classmethod
     def tiny(cls, **overrides: Any) -> OneTwoVLAConfig:
-        """CPU default: object tokens and the state token, width-128 4-layer backbone, width-64
-        expert (~1.5 M params)."""
-        overrides.setdefault("state_token", True)
+        """CPU default: object tokens, width-128 4-layer backbone, width-64 expert (~1.5 M params)."""
         return cls(**overrides)
 
     @classmethod
@@ -297,7 +296,6 @@ class OneTwoVLAConfig:
         """The tiny model reading two 64 px cameras through the small CNN (FiLM on by default)."""
         overrides.setdefault("obs_mode", "pixels")
         overrides.setdefault("vision", VisionConfig(kind="cnn", film=film))
-        overrides.setdefault("state_token", True)
         return cls(**overrides)
 
     @classmethod

@@ -10,11 +10,19 @@ def _one_thread():
     torch.manual_seed(0)
 
 
-@pytest.fixture(params=["packed", "slots"])
+@pytest.fixture(
+    params=[("packed", False), ("slots", False), ("packed", True)], ids=["packed", "slots", "state"]
+)
 def cfg(request) -> OneTwoVLAConfig:
+    """The tiny model in both position layouts, and with the proprio state token in its prefix."""
+    positions, state_token = request.param
     # untied head: a random tied head tends to repeat its input token, which makes decoding tests weak
     return OneTwoVLAConfig.tiny(
-        tie_word_embeddings=False, max_objects=4, action_horizon=6, positions=request.param
+        tie_word_embeddings=False,
+        max_objects=4,
+        action_horizon=6,
+        positions=positions,
+        state_token=state_token,
     )
 
 

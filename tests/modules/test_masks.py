@@ -5,7 +5,7 @@ import dataclasses
 import torch
 
 from onetwovla.data import keys
-from onetwovla.modules import OneTwoVLA
+from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
 from onetwovla.modules.model import OUT_DECISION_LOGITS, OUT_FLOW_PRED, OUT_SUFFIX_HIDDEN
 
 
@@ -49,7 +49,8 @@ def test_perturbing_suffix_state_or_action_leaves_prefix_outputs(model, cfg):
 
 
 def test_state_token_feeds_the_decision_unless_padded(cfg):
-    assert cfg.state_token  # the tiny recipes' layout
+    assert not OneTwoVLAConfig.tiny().state_token  # pi0's layout is the default
+    cfg = dataclasses.replace(cfg, state_token=True)
     torch.manual_seed(0)
     model = OneTwoVLA(cfg).eval()
     td = _batch(cfg)
@@ -136,7 +137,7 @@ def test_gradients_obey_the_mask(model, cfg):
     assert g_emb[200:300].abs().max() == 0
     assert g_emb[6:100].abs().max() > 0
     assert g_state[:, :-1].abs().max() == 0 and g_noise.abs().max() == 0
-    assert g_state[:, -1].abs().max() > 0
+    assert bool(g_state[:, -1].abs().max() > 0) is cfg.state_token  # s_t, through the state token only
 
     # suffix text: sees the prefix and itself, never the state/action tokens
     g_emb, g_state, g_noise = torch.autograd.grad(

@@ -80,8 +80,8 @@ def test_pixel_model_with_film_reads_the_instruction():
         td2 = td.clone()
         td2[keys.PREFIX_TOKENS][:, 1] = 77
         embeds2, _, _ = model.embed_prefix(td2)
-    n_img = 2 * 2 * 16  # then the state token, then the text
-    assert embeds.shape[1] == n_img + 1 + td[keys.PREFIX_TOKENS].shape[1] and pad[:, : n_img + 1].all()
+    n_img = 2 * 2 * 16  # then the text
+    assert embeds.shape[1] == n_img + td[keys.PREFIX_TOKENS].shape[1] and pad[:, :n_img].all()
     assert not torch.allclose(embeds[:, :n_img], embeds2[:, :n_img])  # image tokens depend on the text
     bad = td.clone()
     bad[keys.IMAGES] = torch.zeros(2, 2, 3, 16, 16, dtype=torch.uint8)

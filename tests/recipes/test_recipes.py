@@ -76,7 +76,7 @@ def test_two_fresh_runs_with_one_seed_train_the_same(hotpot_dataset, tmp_path):
 def test_baselines_keep_pi0s_layout_without_the_state_token():
     from onetwovla.train.recipe import model_overrides
 
-    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: the token is on
+    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: no token
     for method in ("flat", "dual_system"):
         assert model_overrides(compose([f"method={method}"])) == {"state_token": False}
         on = compose([f"method={method}", "+model.overrides.state_token=true"])
@@ -98,7 +98,7 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
         if method == "flat":
             assert results[0].num_reasoning == 0
         saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
-        assert saved["state_token"] is (method == "onetwovla")
+        assert saved["state_token"] is False  # pi0's layout in every method unless overridden
 
 
 def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):

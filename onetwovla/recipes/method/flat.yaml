@@ -2,7 +2,7 @@
 # utterances), no decision token, no reasoning; always acts.
 name: flat
 prefix_mode: instruction
-model_overrides: {state_token: false}   # pi0's layout: the proprio reaches the action expert only (no decision to take)
+model_overrides: {state_token: false}   # pi0's layout, whatever the model default: the proprio reaches the action expert only
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:
   method: flat

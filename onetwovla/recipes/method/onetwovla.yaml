@@ -1,6 +1,9 @@
 # OneTwoVLA (paper Sec. 3, Algorithm 1): one model decides at each query to reason ([BOR]) or act ([BOA]).
 name: onetwovla
 prefix_mode: reasoning                     # prefix = instruction + interaction + reasoning R in force
+# +model.overrides.state_token=true puts s_t in the prefix too: the decision then sees a grasp that
+# closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
+# help and it reads a missed strainer grasp as the end of the task (README, "Results so far").
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
