@@ -119,6 +119,10 @@ class EpisodeResult:
     """Robot time: control steps at 20 Hz plus the modelled reasoning latency the robot stood still
     for (sequential reasoning); for the dual-system, reasoning runs alongside acting."""
     video: str | None = None
+    reasoning: list[dict] = field(default_factory=list, repr=False)
+    """Every reasoning step of the episode, ``{"step", "text"}``: the R in force after it, decoded
+    (an unparseable generation keeps the previous R and is counted in ``num_unparseable``). What a
+    false finish or a loop said, for every episode; the videos show only the first few."""
     trace: list[dict] = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict:

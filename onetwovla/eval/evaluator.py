@@ -20,6 +20,7 @@ import gymnasium as gym
 from torchrl.collectors import Collector
 from torchrl.envs import SerialEnv
 
+from onetwovla.data import keys
 from onetwovla.eval.episodes import COUNTERS, REFERENCE_TYPES, EpisodeEvents, EpisodeResult
 from onetwovla.eval.report import summarize
 from onetwovla.eval.video import annotate, write_mp4
@@ -139,6 +140,7 @@ def evaluate(
     video_seeds = set(seeds[: cfg.videos]) if out_dir is not None else set()
     results: dict[int, EpisodeResult] = {}
     traces: dict[int, list] = {j: [] for j in range(n_envs)}
+    said: dict[int, list] = {j: [] for j in range(n_envs)}  # each episode's reasoning steps
     steps = [0] * n_envs
     held = [0] * n_envs
     current_seed = [per_env[j][0] for j in range(n_envs)]
@@ -156,17 +158,23 @@ def evaluate(
         for batch in collector:
             nxt = batch["next"]
             T = batch.shape[1]
+            has_decision = L.DECISION in batch.keys(True)
             for j in range(n_envs):
                 for t in range(T):
                     steps[j] += 1
                     held[j] += int(batch[L.HOLDING][j, t])
                     if current_seed[j] in video_seeds:
                         traces[j].append(_trace_row(batch, j, t, steps[j] - 1))
+                    if has_decision and int(batch[L.DECISION][j, t]) == keys.BOR:
+                        td = batch[j, t]
+                        text = decode_text(td[L.REASONING], td[L.REASONING_LEN])
+                        said[j].append({"step": steps[j] - 1, "text": text})
                     if not bool(nxt["done"][j, t]):
                         continue
                     seed = int(nxt["episode_seed"][j, t])
                     if seed in want and seed not in results:
                         res = _result(cfg, nxt, j, t, steps[j], held[j])
+                        res.reasoning = said[j]
                         if seed in video_seeds and traces[j]:
                             res.video = str(
                                 write_mp4(
@@ -181,7 +189,7 @@ def evaluate(
                         results[seed] = res
                         if bar is not None:
                             bar.update(1)
-                    steps[j], held[j], traces[j] = 0, 0, []
+                    steps[j], held[j], traces[j], said[j] = 0, 0, [], []
                     k = per_env[j].index(seed) + 1 if seed in per_env[j] else len(per_env[j])
                     current_seed[j] = per_env[j][k] if k < len(per_env[j]) else -1
             if len(results) >= len(seeds):

@@ -93,10 +93,13 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
         assert summary["episodes"] == 1 and results[0].steps == 12
         rep = json.loads(paths["json"].read_text())
         assert rep["summaries"][method]["Hotpot"]["episodes"] == 1
+        said = rep["episodes"][method]["Hotpot"][0]["reasoning"]  # each reasoning step's R, in the report
+        assert len(said) == results[0].num_reasoning
         if method == "onetwovla":
             assert results[0].num_reasoning >= 1  # reasoning is forced at the start
+            assert said[0]["step"] == 0 and isinstance(said[0]["text"], str)
         if method == "flat":
-            assert results[0].num_reasoning == 0
+            assert results[0].num_reasoning == 0 and said == []
         saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
         assert saved["state_token"] is False  # pi0's layout in every method unless overridden
 
