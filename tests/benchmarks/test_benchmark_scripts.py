@@ -137,3 +137,24 @@ def test_decision_frames_files_frames_by_interval_kind():
         ("subtask", "inside"): [120, 121],
         ("subtask", "before"): [116, 117, 118, 119],
     }  # the first (forced) reasoning is left out
+
+
+def test_hotpot_failures_files_each_failed_episode_under_one_stage():
+    from hotpot_failures import STAGES, classify
+
+    beef, both = frozenset({"beef"}), frozenset({"beef", "cabbage"})
+    # (step, in strainer, held, lifted, failures, failed ingredient)
+    start = [(1, frozenset(), None, False, 0, None), (20, frozenset(), "beef", False, 0, None)]
+    to_lift = [*start, (40, beef, None, False, 0, None), (90, both, None, False, 0, None)]
+    held = [*to_lift, (120, both, "strainer", False, 0, None)]
+    assert classify([*held, (126, both, "strainer", True, 0, None)], True, True) == (None, 0, 0)
+    assert classify(held, False, True)[0] == STAGES[0]  # declared done holding an unlifted strainer
+    assert classify(held, False, False)[0] == STAGES[1]
+    assert classify([*held, (122, both, "strainer", True, 0, None)], False, True)[0] == STAGES[2]
+    assert classify([*to_lift, (118, both, None, False, 1, None)], False, False)[0] == STAGES[3]
+    # a missed ingredient: recovered when it goes in afterwards, else the episode's stage
+    missed = [(1, frozenset(), None, False, 0, None), (18, frozenset(), None, False, 1, "beef")]
+    assert classify(missed, False, False) == (STAGES[4], 1, 0)
+    regrasped = [*missed, (60, frozenset(), "beef", False, 1, None), (80, beef, None, False, 1, None)]
+    assert classify(regrasped, False, False) == (STAGES[5], 1, 1)
+    assert classify([*regrasped, (200, beef, None, False, 2, "cabbage")], False, False) == (STAGES[4], 2, 1)

@@ -1,0 +1,194 @@
+"""Where trained policies fail on Hotpot: each held-out episode filed under the stage it failed at.
+
+The evaluator runs the policy as deployed (TorchRL ``Collector``, Algorithm 1 or the flat
+baseline) while a gym wrapper logs the simulator's task state whenever it changes: the
+ingredients in the strainer, what the gripper holds, whether the strainer was lifted, the failure
+count and the failed ingredient. Each failed episode then gets one stage, the first that applies:
+
+- ``false finish at the lift``: the strainer was held but never lifted, and the policy's
+  reasoning had declared the task done (it stood still from then on);
+- ``strainer held, not lifted``: the same without that claim;
+- ``lifted, not a success``: lifted before the ingredients had cooked, or with the wrong ones;
+- ``strainer handle missed``: a grasp closed on nothing at the handle, all ingredients in;
+- ``ingredient missed, not recovered``: a grasp closed on nothing at an ingredient that never
+  went in afterwards;
+- ``other``: anything else (an ingredient never grasped, a drop elsewhere).
+
+Also, over all episodes: missed ingredient grasps and how many of them were recovered (the
+ingredient went into the strainer after the miss), and false finishes.
+
+    MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
+        [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1] [--out-dir DIR]
+
+``RUN`` is a run or checkpoint folder, ``METHOD`` ``onetwovla`` (default) or ``flat``;
+``--dataset`` excludes that dataset's collection seeds, as ``onetwovla-eval`` does; each of
+``--torch-seeds`` (the flow noise, ``onetwovla-eval``'s ``eval.torch_seed``) evaluates the same
+held-out env seeds again, and the table sums over them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import gymnasium as gym  # noqa: E402
+import torch  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import Report, header_lines, load_policy  # noqa: E402
+
+STAGES = (
+    "false finish at the lift",
+    "strainer held, not lifted",
+    "lifted, not a success",
+    "strainer handle missed",
+    "ingredient missed, not recovered",
+    "other",
+)
+
+
+class TaskLog(gym.Wrapper):
+    """Logs ``(step, in_strainer, held, lifted, failures, failed_food)`` whenever it changes.
+
+    The evaluator builds one wrapper per env and reuses it over that env's episodes: ``logs``
+    (shared by all wrappers) maps each episode's seed to its rows."""
+
+    logs: dict[int, list[tuple]] = {}
+
+    def reset(self, **kwargs):
+        out = super().reset(**kwargs)
+        seed = kwargs.get("seed")  # None on the env's first, spec-checking reset
+        self._rows = TaskLog.logs.setdefault(-1 if seed is None else int(seed), [])
+        self._rows.clear()
+        self._t, self._last = 0, None
+        return out
+
+    def step(self, action):
+        out = super().step(action)
+        self._t += 1
+        u = self.unwrapped
+        held = getattr(u.held, "key", None) if u.held is not None else None
+        row = (frozenset(u.in_strainer), held, bool(u.lifted), int(u.failures), u.failed_food)
+        if row != self._last:
+            self._rows.append((self._t, *row))
+            self._last = row
+        return out
+
+
+def classify(rows: Sequence[tuple], success: bool, claimed_finished: bool) -> tuple[str | None, int, int]:
+    """``(stage, ingredient misses, of them recovered)`` of one episode's :class:`TaskLog` rows;
+    ``stage`` is None for a success."""
+    misses, recovered = 0, 0
+    handle_miss = False
+    prev_failures = 0
+    pending: list[tuple[str, int]] = []  # (ingredient, row index of its miss)
+    for i, (*_, failures, failed_food) in enumerate(rows):
+        if failures > prev_failures:
+            if failed_food is None:
+                handle_miss = True
+            else:
+                misses += 1
+                pending.append((failed_food, i))
+        prev_failures = failures
+    for food, i in pending:
+        if any(food in r[1] for r in rows[i + 1 :]):
+            recovered += 1
+    if success:
+        return None, misses, recovered
+    held_strainer = any(r[2] == "strainer" for r in rows)
+    lifted = any(r[3] for r in rows)
+    if held_strainer and not lifted:
+        stage = STAGES[0] if claimed_finished else STAGES[1]
+    elif lifted:
+        stage = STAGES[2]
+    elif handle_miss:
+        stage = STAGES[3]
+    elif recovered < misses:
+        stage = STAGES[4]
+    else:
+        stage = STAGES[5]
+    return stage, misses, recovered
+
+
+def run_one(run: str, method: str, args) -> dict:
+    from onetwovla.eval import EvalConfig, evaluate
+    from onetwovla.eval.evaluator import collection_seeds
+
+    policy, layout = load_policy(run, method, "Hotpot")
+    cfg = EvalConfig(
+        task="Hotpot",
+        episodes=args.episodes,
+        seed_base=args.seed_base,
+        num_envs=1,
+        env_kwargs=args.env,
+        videos=0,
+        exclude_seeds=collection_seeds(args.dataset) if args.dataset else (),
+    )
+    out = {s: 0 for s in STAGES}
+    out.update(episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[])
+    for torch_seed in args.torch_seeds:
+        torch.manual_seed(torch_seed)
+        TaskLog.logs.clear()
+        _, results = evaluate(policy, layout, cfg, wrappers=[TaskLog])
+        out["episodes"] += len(results)
+        out["per_seed"].append(sum(r.success for r in results))
+        for r in results:
+            stage, m, rec = classify(TaskLog.logs[r.seed], r.success, r.claimed_finished)
+            out["successes"] += r.success
+            out["misses"] += m
+            out["recovered"] += rec
+            out["false_finishes"] += r.claimed_finished and not r.success
+            if stage is not None:
+                out[stage] += 1
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", help="LABEL=RUN[:METHOD]")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--dataset", default=None, help="exclude this dataset's collection seeds")
+    p.add_argument("--env", action="append", default=[], help="env constructor key=value")
+    p.add_argument("--seed-base", type=int, default=1_000_000)
+    p.add_argument("--torch-seeds", type=int, nargs="+", default=[0], help="flow-noise seeds")
+    p.add_argument("--out-dir", type=Path, default=None)
+    args = p.parse_args(argv)
+    env = {}
+    for kv in args.env:
+        k, _, v = kv.partition("=")
+        env[k] = float(v) if v.replace(".", "", 1).isdigit() else v
+    args.env = env
+    torch.set_num_threads(1)
+    rep = Report("hotpot_failures", args.out_dir)
+    rep.add(*header_lines("Hotpot: the stage each failed episode failed at"))
+    rows = []
+    for spec in args.runs:
+        label, _, rest = spec.partition("=")
+        run, _, method = rest.partition(":")
+        if not run:
+            raise SystemExit(f"expected LABEL=RUN[:METHOD], got {spec!r}")
+        s = run_one(run, method or "onetwovla", args)
+        rows.append(
+            [
+                label,
+                f"{s['successes']}/{s['episodes']} ({', '.join(map(str, s['per_seed']))})",
+                *(s[k] for k in STAGES),
+                f"{s['recovered']}/{s['misses']}",
+                s["false_finishes"],
+            ]
+        )
+        rep.add(f"{label}: {run} ({method or 'onetwovla'}) done")
+    rep.table(
+        ["run", "success (per torch seed)", *STAGES, "ingredient misses recovered", "false finishes"], rows
+    )
+    rep.write()
+
+
+if __name__ == "__main__":
+    main()
