@@ -15,7 +15,9 @@ count and the failed ingredient. Each failed episode then gets one stage, the fi
 - ``other``: anything else (an ingredient never grasped, a drop elsewhere).
 
 Also, over all episodes: missed ingredient grasps and how many of them were recovered (the
-ingredient went into the strainer after the miss), and false finishes.
+ingredient went into the strainer after the miss), false finishes, and where the gripper closed
+at each miss relative to the grasp point (the strainer handle's or the ingredient's): the median
+horizontal distance and height (the gripper captures within 2.2 cm both ways).
 
     MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
         [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1] [--out-dir DIR]
@@ -38,6 +40,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -60,12 +63,16 @@ class TaskLog(gym.Wrapper):
     (shared by all wrappers) maps each episode's seed to its rows."""
 
     logs: dict[int, list[tuple]] = {}
+    miss_offsets: dict[int, list[tuple[str, float, float]]] = {}
+    """Per seed: ``(handle | ingredient, horizontal cm, height cm)`` of the gripper at each miss."""
 
     def reset(self, **kwargs):
         out = super().reset(**kwargs)
         seed = kwargs.get("seed")  # None on the env's first, spec-checking reset
         self._rows = TaskLog.logs.setdefault(-1 if seed is None else int(seed), [])
         self._rows.clear()
+        self._offsets = TaskLog.miss_offsets.setdefault(-1 if seed is None else int(seed), [])
+        self._offsets.clear()
         self._t, self._last = 0, None
         return out
 
@@ -75,6 +82,13 @@ class TaskLog(gym.Wrapper):
         u = self.unwrapped
         held = getattr(u.held, "key", None) if u.held is not None else None
         row = (frozenset(u.in_strainer), held, bool(u.lifted), int(u.failures), u.failed_food)
+        if self._last is not None and row[3] > self._last[3]:  # a miss: where did it close?
+            food = u.failed_food
+            target = (u.objects["strainer"] if food is None else u.objects[food]).grasp_point()
+            d = (u.ee_pos - target) * 100.0
+            self._offsets.append(
+                ("handle" if food is None else "ingredient", float(np.hypot(*d[:2])), float(d[2]))
+            )
         if row != self._last:
             self._rows.append((self._t, *row))
             self._last = row
@@ -131,10 +145,11 @@ def run_one(run: str, method: str, args) -> dict:
         exclude_seeds=collection_seeds(args.dataset) if args.dataset else (),
     )
     out = {s: 0 for s in STAGES}
-    out.update(episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[])
+    out.update(episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[], offsets=[])
     for torch_seed in args.torch_seeds:
         torch.manual_seed(torch_seed)
         TaskLog.logs.clear()
+        TaskLog.miss_offsets.clear()
         _, results = evaluate(policy, layout, cfg, wrappers=[TaskLog])
         out["episodes"] += len(results)
         out["per_seed"].append(sum(r.success for r in results))
@@ -146,6 +161,7 @@ def run_one(run: str, method: str, args) -> dict:
             out["false_finishes"] += r.claimed_finished and not r.success
             if stage is not None:
                 out[stage] += 1
+            out["offsets"] += TaskLog.miss_offsets.get(r.seed, [])
     return out
 
 
@@ -167,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(1)
     rep = Report("hotpot_failures", args.out_dir)
     rep.add(*header_lines("Hotpot: the stage each failed episode failed at"))
-    rows = []
+    rows, offset_rows = [], []
     for spec in args.runs:
         label, _, rest = spec.partition("=")
         run, _, method = rest.partition(":")
@@ -184,9 +200,16 @@ def main(argv: Sequence[str] | None = None) -> None:
             ]
         )
         rep.add(f"{label}: {run} ({method or 'onetwovla'}) done")
+        for kind in ("handle", "ingredient"):
+            xy = [o[1] for o in s["offsets"] if o[0] == kind]
+            z = [o[2] for o in s["offsets"] if o[0] == kind]
+            med = lambda v: f"{np.median(v):.1f}" if v else "-"  # noqa: E731
+            offset_rows.append([label, kind, len(xy), med(xy), med(z)])
     rep.table(
         ["run", "success (per torch seed)", *STAGES, "ingredient misses recovered", "false finishes"], rows
     )
+    rep.add("Where the gripper closed at the misses, from the grasp point (median, cm; height + above):")
+    rep.table(["run", "missed grasp", "misses", "horizontal", "height"], offset_rows)
     rep.write()
 
 
