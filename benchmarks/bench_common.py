@@ -150,6 +150,24 @@ class Report:
         return path
 
 
+def env_kwargs(items: Sequence[str]) -> dict:
+    """Env constructor arguments from repeated ``--env key=value`` options (ints and floats cast)."""
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env {item!r}: expected key=value")
+        value: object = text
+        for cast in (int, float):
+            try:
+                value = cast(text)
+                break
+            except ValueError:
+                pass
+        out[key] = value
+    return out
+
+
 # ------------------------------------------------------------------------- trained-policy episodes
 def load_policy(run: str, method: str, task: str, reasoner: str | None = None):
     """The evaluator's policy and state layout for a trained run or checkpoint folder

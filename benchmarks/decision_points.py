@@ -34,7 +34,14 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines, load_policy, policy_episodes  # noqa: E402
+from bench_common import (  # noqa: E402
+    RESULTS_DIR,
+    Report,
+    env_kwargs,
+    header_lines,
+    load_policy,
+    policy_episodes,
+)
 
 
 def decisions_by_point(
@@ -85,15 +92,6 @@ def decisions_by_point(
     return out
 
 
-def _value(text: str):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="OneTwoVLA run or checkpoint folders")
@@ -106,18 +104,16 @@ def main() -> None:
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    env_kwargs = {}
-    for item in args.env:
-        key, sep, value = item.partition("=")
-        if not sep:
-            p.error(f"--env {item!r}: expected key=value")
-        env_kwargs[key] = _value(value)
+    try:
+        env = env_kwargs(args.env)
+    except ValueError as e:
+        p.error(str(e))
     seeds = [args.seed_base + i for i in range(args.episodes)]
     rep = Report("decision_points", args.out_dir)
     rep.add(
         *header_lines("Decisions at the simulator's reasoning points (expert-driven)"),
         "",
-        f"- task {args.task}, env {env_kwargs or 'defaults'}, held-out seeds {seeds[0]}..{seeds[-1]}; "
+        f"- task {args.task}, env {env or 'defaults'}, held-out seeds {seeds[0]}..{seeds[-1]}; "
         "the scripted expert drives the robot, the policy decides on its own schedule",
         "",
         "| run | where | points (acting: decisions) | [BOR] decided | mean highest P([BOR]) (acting: mean) |",
@@ -125,7 +121,7 @@ def main() -> None:
     )
     for run in args.runs:
         torch.manual_seed(args.seed)
-        by_kind = decisions_by_point(run, args.task, seeds, env_kwargs)
+        by_kind = decisions_by_point(run, args.task, seeds, env)
         for kind in sorted(by_kind, key=lambda k: (k == "acting", k)):
             d = np.asarray(by_kind[kind])
             rep.add(f"| {run} | {kind} | {len(d)} | {int(d[:, 0].sum())} | {d[:, 1].mean():.2f} |")

@@ -44,7 +44,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import Report, header_lines, load_policy  # noqa: E402
+from bench_common import Report, env_kwargs, header_lines, load_policy  # noqa: E402
 
 STAGES = (
     "false finish at the lift",
@@ -80,8 +80,13 @@ class TaskLog(gym.Wrapper):
         out = super().step(action)
         self._t += 1
         u = self.unwrapped
-        held = getattr(u.held, "key", None) if u.held is not None else None
-        row = (frozenset(u.in_strainer), held, bool(u.lifted), int(u.failures), u.failed_food)
+        row = (
+            frozenset(u.in_strainer),
+            getattr(u.held, "key", None),
+            bool(u.lifted),
+            int(u.failures),
+            u.failed_food,
+        )
         if self._last is not None and row[3] > self._last[3]:  # a miss: where did it close?
             food = u.failed_food
             target = (u.objects["strainer"] if food is None else u.objects[food]).grasp_point()
@@ -175,11 +180,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--torch-seeds", type=int, nargs="+", default=[0], help="flow-noise seeds")
     p.add_argument("--out-dir", type=Path, default=None)
     args = p.parse_args(argv)
-    env = {}
-    for kv in args.env:
-        k, _, v = kv.partition("=")
-        env[k] = float(v) if v.replace(".", "", 1).isdigit() else v
-    args.env = env
+    try:
+        args.env = env_kwargs(args.env)
+    except ValueError as e:
+        p.error(str(e))
     torch.set_num_threads(1)
     rep = Report("hotpot_failures", args.out_dir)
     rep.add(*header_lines("Hotpot: the stage each failed episode failed at"))

@@ -14,7 +14,7 @@ import torch
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 
-from bench_common import paired_ratio, quartiles, time_rounds  # noqa: E402
+from bench_common import env_kwargs, paired_ratio, quartiles, time_rounds  # noqa: E402
 
 
 def test_quartiles_and_paired_ratio():
@@ -158,3 +158,13 @@ def test_hotpot_failures_files_each_failed_episode_under_one_stage():
     regrasped = [*missed, (60, frozenset(), "beef", False, 1, None), (80, beef, None, False, 1, None)]
     assert classify(regrasped, False, False) == (STAGES[5], 1, 1)
     assert classify([*regrasped, (200, beef, None, False, 2, "cabbage")], False, False) == (STAGES[4], 2, 1)
+
+
+def test_env_kwargs_casts_numbers_and_names_a_bad_option():
+    assert env_kwargs(["food_miss_prob=1.0", "max_episode_steps=300", "mode=hard"]) == {
+        "food_miss_prob": 1.0,
+        "max_episode_steps": 300,
+        "mode": "hard",
+    }
+    with pytest.raises(ValueError, match="food_miss_prob"):
+        env_kwargs(["food_miss_prob"])
