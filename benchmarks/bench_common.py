@@ -169,13 +169,28 @@ def env_kwargs(items: Sequence[str]) -> dict:
 
 
 # ------------------------------------------------------------------------- trained-policy episodes
-def load_policy(run: str, method: str, task: str, reasoner: str | None = None):
+def method_backend(method: str) -> dict:
+    """The ``backend`` options of the shipped method recipe ``recipes/method/<method>.yaml``."""
+    from omegaconf import OmegaConf
+
+    import onetwovla
+
+    path = Path(onetwovla.__file__).parent / "recipes" / "method" / f"{method}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no method recipe {method!r}")
+    return dict(OmegaConf.to_container(OmegaConf.load(path)).get("backend") or {})
+
+
+def load_policy(run: str, method: str, task: str, reasoner: str | None = None, backend: dict | None = None):
     """The evaluator's policy and state layout for a trained run or checkpoint folder
-    (``reasoner``: System Two's run for ``method="dual_system"``)."""
+    (``reasoner``: System Two's run for ``method="dual_system"``; ``backend``: ``ModelBackend``
+    options, by default the method recipe's ``backend``, e.g. its ``noise_scale``)."""
     from onetwovla.eval.recipe import build_policy
 
+    if backend is None:
+        backend = method_backend(method)
     cfg = {
-        "method": {"name": method, "policy": {}, "reasoner_run": reasoner},
+        "method": {"name": method, "policy": {}, "reasoner_run": reasoner, "backend": backend or {}},
         "task": {"name": task, "required_fields": None},
         "run_dir": run,
     }

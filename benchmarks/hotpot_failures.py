@@ -20,7 +20,8 @@ at each miss relative to the grasp point (the strainer handle's or the ingredien
 horizontal distance and height (the gripper captures within 2.2 cm both ways).
 
     MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
-        [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1] [--out-dir DIR]
+        [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1]
+        [--noise-scale S] [--out-dir DIR]
 
 ``RUN`` is a run or checkpoint folder, ``METHOD`` ``onetwovla`` (default) or ``flat``;
 ``--dataset`` excludes that dataset's collection seeds, as ``onetwovla-eval`` does; each of
@@ -44,7 +45,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import Report, env_kwargs, header_lines, load_policy  # noqa: E402
+from bench_common import Report, env_kwargs, header_lines, load_policy, method_backend  # noqa: E402
 
 STAGES = (
     "false finish at the lift",
@@ -139,7 +140,10 @@ def run_one(run: str, method: str, args) -> dict:
     from onetwovla.eval import EvalConfig, evaluate
     from onetwovla.eval.evaluator import collection_seeds
 
-    policy, layout = load_policy(run, method, "Hotpot")
+    backend = method_backend(method)
+    if args.noise_scale is not None:
+        backend["noise_scale"] = args.noise_scale
+    policy, layout = load_policy(run, method, "Hotpot", backend=backend)
     cfg = EvalConfig(
         task="Hotpot",
         episodes=args.episodes,
@@ -178,6 +182,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--env", action="append", default=[], help="env constructor key=value")
     p.add_argument("--seed-base", type=int, default=1_000_000)
     p.add_argument("--torch-seeds", type=int, nargs="+", default=[0], help="flow-noise seeds")
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=None,
+        help="the flow sampler's starting noise (ModelBackend noise_scale; default: the method recipe's)",
+    )
     p.add_argument("--out-dir", type=Path, default=None)
     args = p.parse_args(argv)
     try:

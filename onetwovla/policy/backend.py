@@ -48,6 +48,8 @@ class ModelBackend:
         temperature, top_p: reasoning decoding (greedy by default, as the authors deploy).
         decision_temperature: 0 = greedy decision over {BOA, BOR} (authors), > 0 samples.
         num_flow_steps: Euler steps (``None`` = the model's default, pi0: 10).
+        noise_scale: multiplier of the flow sampler's starting noise (1 = sample the learned
+            distribution, as pi0; below 1 draws closer to its centre, 0 = one deterministic chunk).
     """
 
     def __init__(
@@ -60,8 +62,11 @@ class ModelBackend:
         top_p: float = 1.0,
         decision_temperature: float = 0.0,
         num_flow_steps: int | None = None,
+        noise_scale: float = 1.0,
         generator: torch.Generator | None = None,
     ) -> None:
+        if noise_scale < 0:
+            raise ValueError(f"noise_scale must be >= 0, got {noise_scale}")
         self.model = model.eval()
         self.tok = tokenizer
         self.cfg = model.config
@@ -70,6 +75,7 @@ class ModelBackend:
         self.top_p = top_p
         self.decision_temperature = decision_temperature
         self.num_flow_steps = num_flow_steps
+        self.noise_scale = float(noise_scale)
         self.generator = generator
 
     # -------------------------------------------------------------- shapes
@@ -143,8 +149,14 @@ class ModelBackend:
     @torch.no_grad()
     def act(self, cache, state: torch.Tensor) -> torch.Tensor:
         dev = next(self.model.parameters()).device
+        noise = None
+        if self.noise_scale != 1.0:
+            c = self.cfg
+            shape = (state.shape[0], c.action_horizon, c.action_dim)
+            noise_dev = self.generator.device if self.generator is not None else dev
+            noise = self.noise_scale * torch.randn(shape, generator=self.generator, device=noise_dev).to(dev)
         return self.model.sample_actions(
-            cache, state.to(dev).float(), num_steps=self.num_flow_steps, generator=self.generator
+            cache, state.to(dev).float(), num_steps=self.num_flow_steps, noise=noise, generator=self.generator
         ).cpu()
 
 

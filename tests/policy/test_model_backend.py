@@ -2,6 +2,7 @@
 
 from functools import partial
 
+import pytest
 import torch
 from fake_env import D_OBJ, FakeTask, K
 from torchrl.collectors import Collector
@@ -67,3 +68,34 @@ def test_real_model_policy_in_collector_with_mixed_decisions():
     assert torch.isfinite(batch["action"]).all()
     # six random tokens do not parse: R stays empty, the calls are counted
     assert batch["next", L.NUM_UNPARSEABLE][0, 4] == 1 and batch["next", L.REASONING_LEN].max() == 0
+
+
+def test_noise_scale_scales_the_flow_samplers_starting_noise():
+    from onetwovla.policy.backend import ObsBatch
+
+    be = _backend()
+    objects = torch.randn(2, K, D_OBJ)
+    objects[..., 0], objects[..., 1] = torch.tensor([1.0, 2.0, 0.0, 3.0]), 1.0
+    obs = ObsBatch(state=torch.randn(2, 3, 7), objects=objects, ref_objects=objects)
+    cache, _ = be.encode(obs, ["Instruction: Reach 1.0."] * 2)
+    shape = (2, 4, 7)
+    # scale 0: one deterministic chunk, the flow integrated from zero noise
+    be.noise_scale, be.generator = 0.0, torch.Generator().manual_seed(1)
+    a0 = be.act(cache, obs.state)
+    be.generator = torch.Generator().manual_seed(2)
+    assert torch.equal(a0, be.act(cache, obs.state))
+    assert torch.allclose(a0, be.model.sample_actions(cache, obs.state, noise=torch.zeros(shape)), atol=1e-6)
+    # scale 0.5: the generator's draw, halved
+    be.noise_scale, be.generator = 0.5, torch.Generator().manual_seed(3)
+    a_half = be.act(cache, obs.state)
+    ref = be.model.sample_actions(
+        cache, obs.state, noise=0.5 * torch.randn(shape, generator=torch.Generator().manual_seed(3))
+    )
+    assert torch.allclose(a_half, ref, atol=1e-6) and not torch.allclose(a_half, a0, atol=1e-3)
+    # scale 1 keeps the model's own sampling (same draw as before the option existed)
+    be.noise_scale, be.generator = 1.0, torch.Generator().manual_seed(4)
+    a1 = be.act(cache, obs.state)
+    ref1 = be.model.sample_actions(cache, obs.state, generator=torch.Generator().manual_seed(4))
+    assert torch.equal(a1, ref1)
+    with pytest.raises(ValueError, match="noise_scale"):
+        ModelBackend(be.model, be.tok, noise_scale=-1.0)

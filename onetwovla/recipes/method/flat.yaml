@@ -8,5 +8,5 @@ policy:
   method: flat
   replan_every: 4
   ensemble_k: 0.01
-backend: {}
+backend: {noise_scale: 0.0}                # the flow from zero noise (see onetwovla.yaml)
 timing: sequential

@@ -12,5 +12,8 @@ policy:                                    # onetwovla.policy.PolicyConfig
   act_after_unparseable: true              # the query after an unparseable reasoning acts on the R in force
   stop_at_repeated_field: true             # read generated R up to a repeated field label (a missed end token)
   hold_for_latency: false                  # true: stand still for the modelled reasoning latency
-backend: {max_reasoning_tokens: 160, temperature: 0.0}
+# noise_scale 0: each chunk is the flow integrated from zero noise (as ACT decodes with a zero
+# latent); 1.0 samples the learned distribution, as pi0 does. On Hotpot 0 left fewer missed grasps
+# for both methods (README, "Results so far").
+backend: {max_reasoning_tokens: 160, temperature: 0.0, noise_scale: 0.0}
 timing: sequential                         # the robot stands still while it reasons
