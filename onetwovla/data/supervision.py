@@ -105,6 +105,12 @@ class SupervisionConfig:
     learnt from vision-language data, otherwise robot data would dominate it)."""
     drop_state_history: float = 0.2
     """P(replace the proprio history by the current state): the robot stands still while reasoning."""
+    history_floor_at_reference: bool = True
+    """OneTwoVLA samples: the proprio history reads no frame before the sample's reference frame
+    (drawn from the interval's start to now, as the authors draw the reference image), so it is
+    cut short wherever that frame falls, as the deployed policy restarts its history at a
+    reasoning step. ``False``: the full history, cut only by ``drop_state_history`` (the
+    authors' rule). On Hotpot neither was better beyond the spread of training seeds (README)."""
     freeze_final: bool = True
     """Freeze the action chunk in the final interval so that the robot learns to stop."""
     reasoning_dropout: float = 0.0
@@ -404,7 +410,8 @@ class _Ctx:
         a, b = reference
         ref_frame = int(rng.integers(a, b)) if b > a + 1 else a
         drop = allow_drop and has_state and bool(rng.random() < cfg.drop_state_history)
-        floor = t if drop else (min(ref_frame, t) if floor_at_reference else 0)
+        at_ref = floor_at_reference and cfg.history_floor_at_reference
+        floor = t if drop else (min(ref_frame, t) if at_ref else 0)
         return SampleSpec(
             case=case,
             episode=self.a.episode,

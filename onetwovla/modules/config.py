@@ -145,6 +145,11 @@ class OneTwoVLAConfig:
     lets the decision read a missed strainer grasp as a finished task (see the README)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
+    reference_blank_columns: tuple[int, ...] = ()
+    """Object-row columns (indices >= 2, the features) left out of the reference rows: their
+    normalised value is set to 0 before encoding. For columns measured from the gripper (the
+    env's ``held`` and ``grasp_dx/dy/dz``), which are stale in a snapshot taken before the gripper
+    moved and otherwise read like the current row's."""
     num_cameras: int = 2
     """Cameras per observation, in ``keys.CAMERAS`` order."""
     image_size: int = 64
@@ -228,6 +233,14 @@ class OneTwoVLAConfig:
             raise ValueError(
                 f"object_dim ({self.object_dim}) must be > {keys.OBJ_FEATURES}: a row holds the category, "
                 "the visible flag and at least one feature column"
+            )
+        blank = tuple(int(i) for i in self.reference_blank_columns)
+        object.__setattr__(self, "reference_blank_columns", blank)
+        bad = [i for i in self.reference_blank_columns if not keys.OBJ_FEATURES <= i < self.object_dim]
+        if bad:
+            raise ValueError(
+                f"reference_blank_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
+                f"object_dim={self.object_dim})"
             )
         if self.num_cameras > len(keys.CAMERAS):
             raise ValueError(

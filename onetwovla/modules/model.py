@@ -141,7 +141,9 @@ class OneTwoVLA(nn.Module):
             self.vision = build_vision_encoder(config.vision, config.image_size, b.width)
             self.vision_projector = nn.Linear(self.vision.out_dim, b.width)
         if config.uses_objects:
-            self.objects = ObjectEncoder(config.object_dim, config.num_object_categories, b.width)
+            self.objects = ObjectEncoder(
+                config.object_dim, config.num_object_categories, b.width, config.reference_blank_columns
+            )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
         self.register_buffer("state_mean", torch.zeros(config.state_dim))

@@ -19,7 +19,9 @@ from onetwovla.data import keys
 
 
 class ObjectEncoder(nn.Module):
-    def __init__(self, object_dim: int, num_categories: int, width: int) -> None:
+    def __init__(
+        self, object_dim: int, num_categories: int, width: int, reference_blank: tuple[int, ...] = ()
+    ) -> None:
         super().__init__()
         self.num_categories = num_categories
         self.category_embed = nn.Embedding(num_categories + 1, width)
@@ -29,6 +31,10 @@ class ObjectEncoder(nn.Module):
         n = object_dim - keys.OBJ_FEATURES
         self.register_buffer("feature_mean", torch.zeros(n))
         self.register_buffer("feature_std", torch.ones(n))
+        keep = torch.ones(n)
+        keep[[i - keys.OBJ_FEATURES for i in reference_blank]] = 0.0
+        # not saved: it follows the config (OneTwoVLAConfig.reference_blank_columns)
+        self.register_buffer("reference_keep", keep, persistent=False)
 
     @torch.no_grad()
     def set_normalization(self, mean, std) -> None:
@@ -65,6 +71,8 @@ class ObjectEncoder(nn.Module):
         visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).long()
         feats = (rows[..., keys.OBJ_FEATURES :] - self.feature_mean) / self.feature_std
         feats = feats * visible[..., None]  # hidden rows carry no features
+        if frame == 1:
+            feats = feats * self.reference_keep  # columns blanked in the reference rows
         tokens = self.category_embed(cat) + self.visible_embed(visible) + self.feature_proj(feats)
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

@@ -189,6 +189,8 @@ def model_config(
                 f"model.overrides.{name}: the prefix layout is the sampler's; set sample.{name} "
                 f"(sample.{name}=false) and the model follows it"
             )
+    if "reference_blank_columns" in over:
+        over["reference_blank_columns"] = _object_columns(over["reference_blank_columns"], sampler.object_dim)
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
 
@@ -198,6 +200,33 @@ def model_config(
         over["vision"] = VisionConfig(**v)
     derived.update(over)
     return makers[size](**derived).with_tokenizer(tok)
+
+
+def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
+    """Object-row column indices from names of ``onetwovla.envs.base.OBJECT_COLUMNS`` (or indices);
+    ``()`` when the data holds no object rows."""
+    from onetwovla.envs.base import OBJECT_COLUMNS
+
+    if object_dim == 0:
+        return ()
+    out = []
+    for c in columns:
+        if isinstance(c, str):
+            if object_dim != len(OBJECT_COLUMNS):
+                raise ValueError(
+                    f"model.overrides.reference_blank_columns: column {c!r} is named after the "
+                    f"simulator's {len(OBJECT_COLUMNS)}-column object rows, but the dataset's rows "
+                    f"have {object_dim} columns; give indices instead"
+                )
+            if c not in OBJECT_COLUMNS:
+                raise ValueError(
+                    f"model.overrides.reference_blank_columns: no object-row column {c!r} "
+                    f"(columns: {', '.join(OBJECT_COLUMNS)})"
+                )
+            out.append(OBJECT_COLUMNS.index(c))
+        else:
+            out.append(int(c))
+    return tuple(out)
 
 
 def model_overrides(cfg: Mapping) -> dict:

@@ -85,6 +85,19 @@ def test_batch_schema(tok, robot_source):
     assert not b[keys.STATE_IS_PAD].any()
 
 
+def test_full_history_without_the_reference_floor(tok, robot_source):
+    sup = SupervisionConfig(history_floor_at_reference=False, drop_state_history=0.0)
+    cfg = SampleConfig(action_horizon=8, seed=3, supervision=sup)
+    b = TrainingSampler([robot_source], tok, cfg).sample(256)
+    acting = 0
+    for i in range(256):
+        t, ref = int(b[keys.FRAME][i]), int(b[keys.REF_IMAGES][i, 0, 0, 0, 0])
+        if Case(int(b[keys.CASE][i])) in (Case.ACT_FRESH, Case.ACT_FINAL):
+            assert b[keys.STATE][i, :, 0].tolist() == [max(t - 5, 0), max(t - 1, 0), t]
+            acting += ref > max(t - 5, 0)  # a sample the default rule would have cut
+    assert acting > 0
+
+
 def test_values_follow_the_rules(tok, robot_source):
     cfg = SampleConfig(action_horizon=8, seed=3)
     s = TrainingSampler([robot_source], tok, cfg)

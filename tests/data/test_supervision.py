@@ -187,7 +187,11 @@ def test_state_history_drop_and_floor():
     assert dropped and kept
     assert all(s.state_floor == 30 for s in dropped)
     assert all(s.state_floor == min(s.reference_frame, 30) for s in kept)
+    assert any(s.state_floor > 0 for s in kept)
     assert not any(s.drop_state_history for s in draw(LH, 30, drop_state_history=0.0))
+    # the authors' rule: the full history unless dropped
+    full = [s for s in draw(LH, 30, n=200, history_floor_at_reference=False) if not s.drop_state_history]
+    assert full and all(s.state_floor == 0 for s in full)
 
 
 def test_baseline_modes():

@@ -42,6 +42,7 @@ def test_pi0_shape_on_meta_device():
         (dict(bor_id=2), "distinct"),
         (dict(boa_id=600), "vocab_size"),
         (dict(object_dim=2), "at least one feature"),
+        (dict(reference_blank_columns=(1,)), "feature columns"),
         (dict(num_cameras=3), "cameras"),
         (dict(time_scale=0.9, time_offset=0.2), "flow times"),
     ],

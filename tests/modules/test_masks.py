@@ -76,6 +76,32 @@ def test_state_token_feeds_the_decision_unless_padded(cfg):
     torch.testing.assert_close(x[OUT_DECISION_LOGITS], y[OUT_DECISION_LOGITS], rtol=0, atol=1e-6)
 
 
+def test_blanked_reference_columns_do_not_reach_the_outputs(cfg):
+    assert cfg.uses_objects and cfg.use_reference
+    blank = (cfg.object_dim - 2, cfg.object_dim - 1)
+    cfg = dataclasses.replace(cfg, reference_blank_columns=blank)
+    torch.manual_seed(0)
+    model = OneTwoVLA(cfg).eval()
+    td = _batch(cfg)
+    B = td.batch_size[0]
+    noise, time = torch.randn(B, cfg.action_horizon, cfg.action_dim), torch.full((B,), 0.5)
+    base = _run(model, td, noise, time)
+    changed = td.clone()
+    changed[keys.REF_OBJECTS][..., list(blank)] += 5.0
+    out = _run(model, changed, noise, time)
+    for k in (OUT_DECISION_LOGITS, OUT_SUFFIX_HIDDEN, OUT_FLOW_PRED):
+        torch.testing.assert_close(out[k], base[k], rtol=0, atol=1e-6)
+    # the same columns of the current rows, and the other reference columns, still count
+    for key, col in ((keys.OBJECTS, blank[0]), (keys.REF_OBJECTS, blank[0] - 1)):
+        changed = td.clone()
+        changed[key][..., col] += 5.0
+        out = _run(model, changed, noise, time)
+        assert not torch.allclose(out[OUT_FLOW_PRED], base[OUT_FLOW_PRED]), key
+    # the saved weights do not depend on the option: checkpoints load either way
+    plain = OneTwoVLA(dataclasses.replace(cfg, reference_blank_columns=()))
+    assert set(model.state_dict()) == set(plain.state_dict())
+
+
 def test_suffix_text_is_causal(model, cfg):
     td = _batch(cfg)
     B = td.batch_size[0]

@@ -328,3 +328,44 @@ def test_reproduction_reuses_only_evaluations_of_its_own_settings(tmp_path):
     # a report without its config (older format) counts as other settings
     (run / "eval" / "report.json").write_text(json.dumps({"summaries": summaries}))
     assert not _evaluated(run, 20, expected([]))
+
+
+def test_reference_blank_columns_are_named_after_the_object_rows():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from onetwovla.data.tokenizer import OneTwoTokenizer
+    from onetwovla.envs.base import OBJECT_COLUMNS
+    from onetwovla.train.recipe import _sample_config, model_config
+
+    scfg = _sample_config(compose([]), "reasoning", 0)
+    tok = OneTwoTokenizer.build(["Instruction: Dip the beef."], vocab_size=300)
+
+    def sampler(object_dim):
+        return SimpleNamespace(
+            sources=[SimpleNamespace(images=np.zeros((1, 2, 8, 8, 3), np.uint8))],
+            max_objects=4,
+            object_dim=object_dim,
+            proprio_dim=7,
+            action_dim=7,
+        )
+
+    sim = sampler(len(OBJECT_COLUMNS))
+    names = ["held", "grasp_dx", "grasp_dy", "grasp_dz"]
+    cfg = model_config("tiny", tok, sim, scfg, {"reference_blank_columns": names})
+    assert [OBJECT_COLUMNS[i] for i in cfg.reference_blank_columns] == names
+    assert model_config(
+        "tiny", tok, sim, scfg, {"reference_blank_columns": [3, 4]}
+    ).reference_blank_columns == (3, 4)
+    with pytest.raises(ValueError, match="no object-row column 'grip'"):
+        model_config("tiny", tok, sim, scfg, {"reference_blank_columns": ["grip"]})
+    with pytest.raises(ValueError, match="give indices instead"):
+        model_config("tiny", tok, sampler(16), scfg, {"reference_blank_columns": names})
+    # pixels only: nothing to blank
+    assert (
+        model_config(
+            "tiny", tok, sampler(0), scfg, {"reference_blank_columns": names}
+        ).reference_blank_columns
+        == ()
+    )
