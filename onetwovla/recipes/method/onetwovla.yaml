@@ -5,9 +5,9 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
 # help and it reads a missed strainer grasp as the end of the task (README, "Results so far").
 # "+model.overrides.reference_blank_columns=[held,grasp_dx,grasp_dy,grasp_dz]" leaves the columns
-# measured from the gripper out of the reference rows, and +sample.supervision.history_floor_at_reference=false
-# trains on the full proprio history (the authors' rule); neither helped beyond the spread of
-# training seeds on Hotpot (README, "Results so far").
+# measured from the gripper out of the reference rows, and
+# +sample.supervision.history_floor_at_reference=false trains on the full proprio history (the
+# authors' rule); neither helped beyond the spread of training seeds on Hotpot (README).
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
