@@ -149,14 +149,12 @@ class ModelBackend:
     @torch.no_grad()
     def act(self, cache, state: torch.Tensor) -> torch.Tensor:
         dev = next(self.model.parameters()).device
-        noise = None
-        if self.noise_scale != 1.0:
-            c = self.cfg
-            shape = (state.shape[0], c.action_horizon, c.action_dim)
-            noise_dev = self.generator.device if self.generator is not None else dev
-            noise = self.noise_scale * torch.randn(shape, generator=self.generator, device=noise_dev).to(dev)
         return self.model.sample_actions(
-            cache, state.to(dev).float(), num_steps=self.num_flow_steps, noise=noise, generator=self.generator
+            cache,
+            state.to(dev).float(),
+            num_steps=self.num_flow_steps,
+            generator=self.generator,
+            noise_scale=self.noise_scale,
         ).cpu()
 
 

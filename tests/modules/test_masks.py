@@ -26,6 +26,16 @@ def _run(model, td, noise, time):
         return model(td, noise=noise, time=time)
 
 
+def _fresh(cfg):
+    """A freshly seeded model for ``cfg``, a batch, fixed flow draws and the outputs on them."""
+    torch.manual_seed(0)
+    model = OneTwoVLA(cfg).eval()
+    td = _batch(cfg)
+    B = td.batch_size[0]
+    noise, time = torch.randn(B, cfg.action_horizon, cfg.action_dim), torch.full((B,), 0.5)
+    return model, td, noise, time, _run(model, td, noise, time)
+
+
 def test_perturbing_suffix_state_or_action_leaves_prefix_outputs(model, cfg):
     td = _batch(cfg)
     B = td.batch_size[0]
@@ -51,19 +61,14 @@ def test_perturbing_suffix_state_or_action_leaves_prefix_outputs(model, cfg):
 def test_state_token_feeds_the_decision_unless_padded(cfg):
     assert not OneTwoVLAConfig.tiny().state_token  # pi0's layout is the default
     cfg = dataclasses.replace(cfg, state_token=True)
-    torch.manual_seed(0)
-    model = OneTwoVLA(cfg).eval()
-    td = _batch(cfg)
-    B = td.batch_size[0]
-    noise, time = torch.randn(B, cfg.action_horizon, cfg.action_dim), torch.full((B,), 0.5)
-    base = _run(model, td, noise, time)
+    model, td, noise, time, base = _fresh(cfg)
     changed = td.clone()
     changed[keys.STATE][:, -1, -1] += 3.0  # the gripper opening of s_t
     out = _run(model, changed, noise, time)
     assert not torch.allclose(out[OUT_DECISION_LOGITS], base[OUT_DECISION_LOGITS])
     # a sample without proprio (vision-language) masks the token: s_t no longer reaches the prefix
     padded = td.clone()
-    padded[keys.STATE_IS_PAD] = torch.ones(B, dtype=torch.bool)
+    padded[keys.STATE_IS_PAD] = torch.ones(td.batch_size[0], dtype=torch.bool)
     a = _run(model, padded, noise, time)
     padded[keys.STATE][:, -1] += 3.0
     b = _run(model, padded, noise, time)
@@ -80,12 +85,7 @@ def test_blanked_reference_columns_do_not_reach_the_outputs(cfg):
     assert cfg.uses_objects and cfg.use_reference
     blank = (cfg.object_dim - 2, cfg.object_dim - 1)
     cfg = dataclasses.replace(cfg, reference_blank_columns=blank)
-    torch.manual_seed(0)
-    model = OneTwoVLA(cfg).eval()
-    td = _batch(cfg)
-    B = td.batch_size[0]
-    noise, time = torch.randn(B, cfg.action_horizon, cfg.action_dim), torch.full((B,), 0.5)
-    base = _run(model, td, noise, time)
+    model, td, noise, time, base = _fresh(cfg)
     changed = td.clone()
     changed[keys.REF_OBJECTS][..., list(blank)] += 5.0
     out = _run(model, changed, noise, time)
