@@ -24,12 +24,13 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from onetwovla.envs import geometry as geo
-from onetwovla.envs.base import MAX_DROT, MAX_WIDTH, TabletopEnv
+from onetwovla.envs.base import HOME_POS, MAX_DROT, MAX_WIDTH, TabletopEnv
 
 PAUSE = 4  # frames the robot holds still while it reasons
 SPEED = 0.03  # m per control step (0.6 m/s)
 ROT_SPEED = 0.3
 SAFE_Z = 0.24
+REST_HOLD = 8  # frames held at the rest pose between Cocktail pours (``rest_between_pours``)
 
 
 class ScriptedExpert:
@@ -264,6 +265,11 @@ class CocktailExpert(ScriptedExpert):
             yield from self.move(env.ee_pos.copy(), tilt=0.0, tol=0.01)
             yield from self.place_at(home, safe_z=0.34)
             yield from self.move(env.ee_pos + np.array([0, 0, 0.1]), tol=0.01)
+            if env.rest_between_pours and env.remaining():
+                # back to the rest pose the episode began in, still long enough to fill the proprio
+                # history: the observation after a pour is then the one before it
+                yield from self.move(self.jitter(HOME_POS, 0.01), tol=0.005)
+                yield from self.hold(REST_HOLD)
 
 
 # ---------------------------------------------------------------------- TomatoEgg

@@ -191,8 +191,34 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):
         gym.make("onetwovla/Cocktail-v0", num_objects=4)
+    with pytest.raises(ValueError, match="pours=5"):
+        gym.make("onetwovla/Cocktail-v0", pours=5)
+    with pytest.raises(ValueError, match="pours >= 3"):
+        gym.make("onetwovla/Cocktail-v0", pours=2, interruption=True)
     with pytest.raises(ValueError, match="unknown split"):
         gym.make("onetwovla/GroundingOpenWorld-v0", splits=("nowhere",))
+
+
+def test_cocktail_pours_cuts_the_recipes_and_the_shelf():
+    from onetwovla.envs.tasks.cocktail import BOTTLES, RECIPES
+
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False, pours=2).unwrapped
+    assert {k: len(v) for k, v in env.recipes.items()} == {k: 2 for k in RECIPES}
+    assert all(v == RECIPES[k][:2] for k, v in env.recipes.items())
+    used = {b for v in env.recipes.values() for b in v}
+    assert set(env.bottles) == used and len(env.bottles) < len(BOTTLES)
+    seen = set()
+    for seed in range(12):
+        obs, _ = env.reset(seed=seed)
+        assert env.ingredients == list(env.recipes[env.recipe_name])
+        assert int(obs["objects"][:, 1].sum()) == len(env.bottles) + 1  # the bottles and the glass
+        assert all(b in env.scene() for b in env.ingredients)  # the scene places what the recipe needs
+        seen.add(env.recipe_name)
+    assert seen == set(RECIPES)
+    full = gym.make("onetwovla/Cocktail-v0", render_cameras=False).unwrapped
+    assert full.bottles == BOTTLES and full.recipes == RECIPES
+    with_lemon = gym.make("onetwovla/Cocktail-v0", render_cameras=False, pours=3, interruption=True).unwrapped
+    assert "lemon-flavored vodka" in with_lemon.bottles
 
 
 def test_speech_between_steps_is_reported_in_the_next_steps_info_once():

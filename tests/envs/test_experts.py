@@ -145,3 +145,35 @@ def test_grounding_wrong_object_ends_the_episode_unsuccessfully():
             break
     assert terminated and not info["success"]
     assert any(e["type"] == "failure" and e["what"] == "wrong_object" for e in u.event_log)
+
+
+def test_cocktail_rest_between_pours_hides_the_stage():
+    """With ``pours=2, rest_between_pours``, the robot rests where it began after the first pour: the
+    bottles stand in their slots again and the proprio is the start's, so only memory tells the stage."""
+    import numpy as np
+
+    from onetwovla.envs.base import HOME_POS, OBJECT_COLUMNS
+    from onetwovla.envs.experts import REST_HOLD
+
+    xyz = [OBJECT_COLUMNS.index(c) for c in ("x", "y", "z")]
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False, pours=2, rest_between_pours=True)
+    for s in range(3):
+        d = run_expert(env, seed=1000 + s)
+        assert d.success, s
+        assert len(env.unwrapped.poured) == 2
+        back = [e["frame"] for e in d.events if e["type"] == "released"]
+        assert len(back) == 2 and [p["frame"] for p in d.points[1:]] == back  # reasoning at each return
+        objects, proprio = d.arrays["objects"], d.arrays["proprio"]
+        still = np.r_[False, np.abs(np.diff(proprio[:, :3], axis=0)).max(axis=1) < 1e-3]
+        home = np.linalg.norm(proprio[:, :3] - HOME_POS, axis=1) < 0.03
+        rest = [t for t in range(back[0] + 2, back[1]) if still[t] and home[t]]
+        assert len(rest) >= REST_HOLD - 1, (s, rest)
+        t = rest[-1]  # the last still frame before the robot sets off for the second bottle
+        seen = (objects[0][:, 1] > 0) & (objects[t][:, 1] > 0)  # rows visible in both (the arm occludes some)
+        assert seen.sum() >= len(env.unwrapped.bottles)
+        np.testing.assert_allclose(objects[t][seen][:, xyz], objects[0][seen][:, xyz], atol=0.012)  # in place
+        # where the episode began (rest jitter 1 cm, tolerance 5 mm)
+        np.testing.assert_allclose(proprio[t, :3], HOME_POS, atol=0.016)
+        np.testing.assert_allclose(proprio[0, :3], HOME_POS, atol=0.03)  # within the start's spread
+    plain = run_expert(gym.make("onetwovla/Cocktail-v0", render_cameras=False, pours=2), seed=1002)
+    assert plain.success and plain.num_frames < d.num_frames

@@ -10,7 +10,14 @@ Switches:
   names it only after being asked;
 * ``interruption``: a ``Vodka Sunrise`` in which the human says "I don't want orange vodka, I want
   lemon-flavored one" once the orange-flavored vodka is picked up; the robot must put it back and
-  use the lemon-flavored vodka.
+  use the lemon-flavored vodka;
+* ``pours``: each recipe cut to its first ``pours`` ingredients, and the shelf holds only the bottles
+  those recipes use (``pours=2``: six bottles, two pours per episode);
+* ``rest_between_pours``: the scripted expert carries the gripper back to its rest pose over the
+  table and holds still there after returning each bottle. The observation after a pour is then the
+  one before it (the bottle stands in its slot again, the glass shows nothing, the gripper is where
+  the episode began): which bottle comes next can only be remembered. Without it the gripper's
+  place above the last slot tells the stage.
 """
 
 from __future__ import annotations
@@ -75,19 +82,37 @@ class CocktailEnv(TabletopEnv):
     task_id = "Cocktail"
     default_max_steps = 800
 
-    def __init__(self, ask: bool = False, interruption: bool = False, recipe: str | None = None, **kwargs):
+    def __init__(
+        self,
+        ask: bool = False,
+        interruption: bool = False,
+        recipe: str | None = None,
+        pours: int | None = None,
+        rest_between_pours: bool = False,
+        **kwargs,
+    ):
         if recipe is not None and recipe not in RECIPES:
             raise ValueError(f"Cocktail: recipe {recipe!r} not in {sorted(RECIPES)}")
         if interruption and recipe not in (None, "Vodka Sunrise"):
             raise ValueError("Cocktail: the orange-vodka interruption needs recipe='Vodka Sunrise' (or None)")
+        if pours is not None and not 1 <= int(pours) <= max(map(len, RECIPES.values())):
+            raise ValueError(f"Cocktail: pours={pours} must lie in 1..{max(map(len, RECIPES.values()))}")
+        self.recipes = {k: v[: int(pours)] if pours is not None else v for k, v in RECIPES.items()}
+        if interruption and "orange-flavored vodka" not in self.recipes["Vodka Sunrise"]:
+            raise ValueError(f"Cocktail: the orange-vodka interruption needs pours >= 3 (got pours={pours})")
+        used = {b for r in self.recipes.values() for b in r}
+        self.bottles = tuple(b for b in BOTTLES if b in used or pours is None)
+        if interruption and "lemon-flavored vodka" not in self.bottles:
+            self.bottles = (*self.bottles, "lemon-flavored vodka")
         self.ask = bool(ask)
         self.interruption = bool(interruption)
         self.fixed_recipe = recipe
+        self.rest_between_pours = bool(rest_between_pours)
         super().__init__(**kwargs)
 
     def object_specs(self) -> list[ObjectSpec]:
         specs = []
-        for name in BOTTLES:
+        for name in self.bottles:
             e_h = 0.07
             cap = (
                 f'<geom type="cylinder" size="0.012 0.008" pos="0 0 {e_h + 0.006}" rgba="0.15 0.15 0.15 1"/>'
@@ -129,9 +154,9 @@ class CocktailEnv(TabletopEnv):
     # ------------------------------------------------------------------ episode
     def reset_task(self, rng, options) -> None:
         slots = [(shelf, i) for shelf in ("bottom", "top") for i in range(len(SLOT_Y))]
-        order = rng.permutation(len(slots))[: len(BOTTLES)]
+        order = rng.permutation(len(slots))[: len(self.bottles)]
         self.home: dict[str, np.ndarray] = {}
-        for name, s in zip(BOTTLES, order):
+        for name, s in zip(self.bottles, order):
             shelf, i = slots[s]
             x, z = SHELVES[shelf]
             p = np.array([x + rng.uniform(-0.01, 0.01), SLOT_Y[i] + rng.uniform(-0.01, 0.01), z + 0.07])
@@ -142,9 +167,9 @@ class CocktailEnv(TabletopEnv):
         if self.interruption:
             recipe = "Vodka Sunrise"
         else:
-            recipe = self.fixed_recipe or sorted(RECIPES)[int(rng.integers(len(RECIPES)))]
+            recipe = self.fixed_recipe or sorted(self.recipes)[int(rng.integers(len(self.recipes)))]
         self.recipe_name = recipe
-        self.ingredients = list(RECIPES[recipe])
+        self.ingredients = list(self.recipes[recipe])
         self.poured: list[str] = []
         self.pour_count: dict[str, int] = {}
         self.returned: list[str] = []
@@ -265,7 +290,7 @@ class CocktailEnv(TabletopEnv):
         row = sorted(
             (
                 b
-                for b in BOTTLES
+                for b in self.bottles
                 if self.objects[key_of(b)].support == shelf and not self.objects[key_of(b)].held
             ),
             key=lambda b: -self.objects[key_of(b)].pos[1],
@@ -279,7 +304,8 @@ class CocktailEnv(TabletopEnv):
 
     def scene(self) -> str:
         if not self.known:
-            return f"There are {NUMBERS[len(BOTTLES)]} bottles on the shelf and an empty glass on the table."
+            n = NUMBERS[len(self.bottles)]
+            return f"There are {n} bottles on the shelf and an empty glass on the table."
         parts = []
         if self.poured:
             verb = "has" if len(self.poured) == 1 else "have"
