@@ -95,13 +95,14 @@ class CocktailEnv(TabletopEnv):
             raise ValueError(f"Cocktail: recipe {recipe!r} not in {sorted(RECIPES)}")
         if interruption and recipe not in (None, "Vodka Sunrise"):
             raise ValueError("Cocktail: the orange-vodka interruption needs recipe='Vodka Sunrise' (or None)")
-        if pours is not None and not 1 <= int(pours) <= max(map(len, RECIPES.values())):
-            raise ValueError(f"Cocktail: pours={pours} must lie in 1..{max(map(len, RECIPES.values()))}")
+        longest = max(map(len, RECIPES.values()))
+        if pours is not None and not 1 <= int(pours) <= longest:
+            raise ValueError(f"Cocktail: pours={pours} must lie in 1..{longest}")
         self.recipes = {k: v[: int(pours)] if pours is not None else v for k, v in RECIPES.items()}
         if interruption and "orange-flavored vodka" not in self.recipes["Vodka Sunrise"]:
             raise ValueError(f"Cocktail: the orange-vodka interruption needs pours >= 3 (got pours={pours})")
-        used = {b for r in self.recipes.values() for b in r}
-        self.bottles = tuple(b for b in BOTTLES if b in used or pours is None)
+        used = {b for r in self.recipes.values() for b in r}  # without ``pours`` the shelf keeps every bottle
+        self.bottles = BOTTLES if pours is None else tuple(b for b in BOTTLES if b in used)
         if interruption and "lemon-flavored vodka" not in self.bottles:
             self.bottles = (*self.bottles, "lemon-flavored vodka")
         self.ask = bool(ask)
