@@ -126,6 +126,38 @@ def train_sizing(train_minutes: float | None, train_steps: int | None) -> tuple[
     return float(train_minutes) * 60, [], f"{train_minutes} min"
 
 
+def job_train_budget(
+    train_minutes: float,
+    job_minutes: float | None,
+    elapsed_s: float,
+    collect_s: float,
+    eval_ratio: float = 2.0,
+    overhead_s: float = 60.0,
+    floor_s: float = 60.0,
+) -> tuple[float, bool]:
+    """The wall-time budget of each training run when the whole job has to end within
+    ``job_minutes``: ``(budget_s, floored)``.
+
+    What is left of the job after ``elapsed_s`` (collection included) goes to training, less an
+    evaluation reserve of ``eval_ratio`` times the collection's wall time (evaluation steps the same
+    simulator, with the model in the loop; two main jobs measured 1.7x and 1.9x) and ``overhead_s``
+    for the trainers' start-up and the report. The budget never exceeds ``train_minutes`` (a fast
+    machine trains as long as without the bound) and never falls below ``floor_s`` (or the cap, if
+    smaller); ``floored``
+    says the bound could not be kept. ``job_minutes=None``: ``train_minutes`` as given."""
+    cap = float(train_minutes) * 60
+    if job_minutes is None:
+        return cap, False
+    if float(job_minutes) <= 0 or eval_ratio < 0 or overhead_s < 0:
+        raise ValueError(
+            f"job_minutes must be positive and eval_ratio, overhead_s non-negative "
+            f"(got job_minutes={job_minutes!r}, eval_ratio={eval_ratio!r}, overhead_s={overhead_s!r})"
+        )
+    left = float(job_minutes) * 60 - elapsed_s - eval_ratio * collect_s - overhead_s
+    floor = min(cap, floor_s)
+    return max(floor, min(cap, left)), left < floor
+
+
 def train_cmd(
     task_id: str,
     method: str,

@@ -7,7 +7,9 @@
 1. ``onetwovla-collect``: scripted-expert demonstrations with their reasoning annotation;
 2. ``onetwovla-train`` for each method, side by side with one core each, each sized to
    ``train_minutes`` of wall time by measuring its own speed (``train.time_budget_s``), or
-   ``train_steps`` fixed steps (the same models on any machine);
+   ``train_steps`` fixed steps (the same models on any machine). With ``job_minutes`` (19 by
+   default) a slow machine trains less: the budget is what is left of the job after collection,
+   less an evaluation reserve of ``eval_reserve`` times the collection's time;
 3. ``onetwovla-eval`` for each method on held-out seeds (collection seeds excluded);
 4. one report (``report.json``, ``report.md``, plots) and the mp4 rollouts.
 
@@ -27,7 +29,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, run_jobs, train_cmd, train_sizing
+from onetwovla.cli._jobs import collect_cmd, eval_cmd, job_train_budget, run_jobs, train_cmd, train_sizing
 
 log = logging.getLogger(__name__)
 
@@ -42,12 +44,16 @@ def _main(cfg: DictConfig) -> None:
     task = cfg.task
     timings = {}
     budget, sizing, size = train_sizing(cfg.train_minutes, cfg.train_steps)
+    bounded = budget is not None and cfg.job_minutes is not None
+    if bounded:
+        size = f"up to {size}"
     print(
         f"onetwovla-main: task {task.name} ({task.id}), methods {list(cfg.methods)}, root {root}\n"
         f"  observation: object tokens"
         + ("" if cfg.model_size == "tiny" else f" ({cfg.model_size})")
         + f"; {cfg.collect.episodes} demonstrations; {size} of training per method"
-        f"{' (side by side, one core each)' if cfg.parallel else ''}; {cfg.eval.episodes} held-out episodes",
+        f"{' (side by side, one core each)' if cfg.parallel else ''}; {cfg.eval.episodes} held-out episodes"
+        + (f"; the whole job within {cfg.job_minutes} min" if bounded else ""),
         flush=True,
     )
 
@@ -57,6 +63,23 @@ def _main(cfg: DictConfig) -> None:
     print(f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}", flush=True)
     timings["collect_s"] = run_jobs([collect], [root / "logs" / "collect.log"], 1, "collection")
     print(f"      done in {timings['collect_s']:.0f} s", flush=True)
+    if bounded:
+        # what the job bound leaves for training, with a reserve for evaluation scaled by how fast
+        # this machine collected (a slow machine trains less rather than overrunning the bound)
+        budget, floored = job_train_budget(
+            cfg.train_minutes,
+            cfg.job_minutes,
+            time.perf_counter() - t_start,
+            timings["collect_s"],
+            cfg.eval_reserve,
+        )
+        size = f"{budget / 60:.1f} min"
+        print(
+            f"      training sized to {size} each: the job's {cfg.job_minutes} min, less the "
+            f"collection and an evaluation reserve of {cfg.eval_reserve:g}x its time"
+            + ("; this machine is too slow to keep the bound" if floored else ""),
+            flush=True,
+        )
 
     # 2. training, one process per method
     overrides = [*cfg.train_overrides, *sizing]

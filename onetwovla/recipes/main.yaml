@@ -12,7 +12,9 @@ methods: [onetwovla, flat]
 collect:
   episodes: 100
   workers: 2
-train_minutes: 13.5                        # wall-time budget of each training run (both run at once)
+train_minutes: 13.5                        # wall-time budget of each training run (both run at once), at most
+job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
+eval_reserve: 2.0                          # after collection, less this many times the collection's time
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:

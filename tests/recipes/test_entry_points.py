@@ -81,6 +81,27 @@ def test_train_sizing_fixed_steps_or_wall_time():
             train_sizing(minutes, steps)
 
 
+def test_job_bound_sizes_training_from_what_collection_left():
+    """The main job's bound: a fast machine trains the full ``train_minutes``; a slow one (long
+    collection) gets what is left after the evaluation reserve; a hopeless one the floor, flagged."""
+    from onetwovla.cli._jobs import job_train_budget
+
+    assert job_train_budget(13.5, None, 500.0, 400.0) == (810.0, False)  # no bound: as given
+    # 19 min = 1140 s; fast: 1140 - 100 - 2*100 - 60 = 780 < 810
+    assert job_train_budget(13.5, 19, 100.0, 100.0) == (780.0, False)
+    assert job_train_budget(13.5, 25, 100.0, 100.0) == (810.0, False)  # capped at train_minutes
+    # the slow evening's collection (212 s): 1140 - 215 - 424 - 60 = 441 s of training
+    budget, floored = job_train_budget(13.5, 19, 215.0, 212.0)
+    assert budget == pytest.approx(441.0) and not floored
+    assert job_train_budget(13.5, 19, 900.0, 900.0) == (60.0, True)  # the floor, and it says so
+    assert job_train_budget(0.5, 19, 900.0, 900.0) == (30.0, True)  # a floor above the cap is the cap
+    assert job_train_budget(13.5, 19, 100.0, 100.0, eval_ratio=0.0, overhead_s=0.0) == (810.0, False)
+    for bad in ({"job_minutes": 0}, {"eval_ratio": -1.0}, {"overhead_s": -1.0}):
+        kw = {"job_minutes": 19, **bad}
+        with pytest.raises(ValueError, match="job_minutes"):
+            job_train_budget(13.5, kw.pop("job_minutes"), 0.0, 0.0, **kw)
+
+
 def _alive(pid: int) -> bool:
     import os
 

@@ -73,3 +73,29 @@ def test_main_job_with_a_fixed_step_count(tmp_path):
     assert "onetwovla: 4 steps in" in out and "flat: 4 steps in" in out
     assert "| Hotpot | onetwovla | 0/1" in out and "| Hotpot | flat | 0/1" in out
     assert (tmp_path / "m" / "report" / "report.md").is_file()
+
+
+def test_main_job_bound_sizes_training_after_collection(tmp_path):
+    """With ``job_minutes`` the training budget is set after collection from what is left: here
+    the bound is far too short, so each run gets the floor (the 3-s cap) and the job says so."""
+    out = _run(
+        "onetwovla.cli.main_job",
+        [
+            "root=m",
+            "collect.episodes=1",
+            "collect.workers=1",
+            "train_minutes=0.05",
+            "job_minutes=0.01",
+            f"train_overrides={TINY_TRAIN}",
+            "eval.episodes=1",
+            "eval.videos=0",
+            "eval.num_envs=1",
+            'eval_overrides=["eval.max_steps=8"]',
+        ],
+        tmp_path,
+    )
+    assert "up to 0.05 min of training per method" in out and "the whole job within 0.01 min" in out
+    assert "training sized to 0.1 min each" in out and "too slow to keep the bound" in out
+    for m in ("onetwovla", "flat"):
+        s = json.loads((tmp_path / "m" / "hotpot" / m / "train_summary.json").read_text())
+        assert s["step"] >= 1
