@@ -4,7 +4,8 @@
     onetwovla-eval task=hotpot_recovery method=flat
     onetwovla-eval task=hotpot method=dual_system method.dual.call_every=10
 
-Writes ``<run_dir>/eval/report.{json,md}``, plots and mp4 rollouts; prints the table.
+Writes ``<run_dir>/eval/report.{json,md}`` (``eval.out_dir=...`` elsewhere), plots and mp4
+rollouts; prints the table.
 """
 
 from __future__ import annotations

@@ -89,7 +89,10 @@ def build_policy(cfg: Mapping):
 
 
 def evaluate_from_recipe(cfg: Mapping, progress: bool = False, out_dir: str | Path | None = None):
-    """Evaluate and write the report; returns ``(summary, episode results, report paths)``."""
+    """Evaluate and write the report; returns ``(summary, episode results, report paths)``.
+
+    The report goes to ``out_dir``, else the recipe's ``eval.out_dir``, else ``<run_dir>/eval``
+    (a second evaluation of a run, at another noise scale say, needs its own folder)."""
     torch.set_num_threads(int(cfg.get("threads", 1)))
     torch.manual_seed(int(cfg.get("eval", {}).get("torch_seed", 0)))
     policy, layout, timing = build_policy(cfg)
@@ -105,7 +108,7 @@ def evaluate_from_recipe(cfg: Mapping, progress: bool = False, out_dir: str | Pa
         timing=timing,
         exclude_seeds=collection_seeds(task["dataset"]) if task.get("dataset") else (),
     )
-    out = Path(out_dir or Path(cfg["run_dir"]) / "eval")
+    out = Path(out_dir or ev.get("out_dir") or Path(cfg["run_dir"]) / "eval")
     name = cfg["method"]["name"]
     summary, results = evaluate(policy, layout, ecfg, out_dir=out, name=name, progress=progress)
     paths = write_report(

@@ -49,6 +49,7 @@ eval:
   videos: 2
   seed_base: 1000000                       # held out: collection seeds are excluded automatically
   max_steps: null
+  out_dir: null                            # where the report and videos go; null: <run_dir>/eval
 
 hydra:
   run:

@@ -136,11 +136,17 @@ def test_cli_entry_points(hotpot_dataset, tmp_path):
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout[out.stdout.index("{") :])["step"] == 2
+    elsewhere = tmp_path / "second_eval"
     out = subprocess.run(
-        [sys.executable, "-m", "onetwovla.cli.evaluate", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "onetwovla.cli.evaluate", *args, f"eval.out_dir={elsewhere}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert "| Hotpot | flat |" in out.stdout and "report.json" in out.stdout
+    assert (elsewhere / "report.json").is_file()
+    assert not (tmp_path / "hotpot" / "flat" / "eval").exists()  # the run's default folder untouched
 
 
 @pytest.mark.parametrize("task", TASKS)
