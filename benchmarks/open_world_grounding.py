@@ -128,9 +128,7 @@ def main() -> None:
             "training",
         )
 
-    import shutil
-
-    # the evaluator writes to <run_dir>/eval: one split at a time, both methods side by side
+    # one split at a time, both methods side by side, each report in its own folder
     for split in SPLITS:
         run_jobs(
             [
@@ -142,6 +140,7 @@ def main() -> None:
                     *data[m],
                     f"eval.episodes={args.eval_episodes}",
                     "eval.videos=0",
+                    f"eval.out_dir={root / 'eval' / m / split}",
                     f"+task.eval_env_kwargs.target_splits=[{split}]",
                 ]
                 for m in METHODS
@@ -150,24 +149,26 @@ def main() -> None:
             args.parallel,
             "evaluation",
         )
-        for m in METHODS:
-            dest = root / "eval" / m / split
-            if dest.exists():
-                shutil.rmtree(dest)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.move(str(root / "grounding_open_world" / m / "eval"), dest)
 
     table: dict = {}
     for m in METHODS:
         for split in SPLITS:
             rep = json.loads((root / "eval" / m / split / "report.json").read_text())
-            table.setdefault(m, {})[split] = rep["summaries"][m]["GroundingOpenWorld"]
+            s = rep["summaries"][m]["GroundingOpenWorld"]
+            eps = rep["episodes"][m]["GroundingOpenWorld"]
+            # a failed episode either lifted another object (the task's wrong_object failure) or
+            # lifted nothing before the step limit
+            s["wrong_object"] = sum(1 for e in eps if not e["success"] and e["failures"] > 0)
+            table.setdefault(m, {})[split] = s
     lines = ["| method | seen in robot data | seen only in VL data | unseen |", "|---|---|---|---|"]
     for m in METHODS:
         cells = []
         for split in SPLITS:
             s = table[m][split]
-            cells.append(f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%)")
+            cells.append(
+                f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%; "
+                f"{s['wrong_object']} wrong object)"
+            )
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     md = "\n".join(lines)
     (root / "open_world.md").write_text(md + "\n")
