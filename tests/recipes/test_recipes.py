@@ -216,9 +216,10 @@ def test_task_supervision_overrides_reach_the_sampler():
     h = _sample_config(compose(["task=hotpot", "method=flat"]), "instruction", 0)
     assert g.supervision.grounding_pred_reasoning == 0.5 and g.supervision.prefix_mode == "reasoning"
     assert h.supervision.grounding_pred_reasoning == 0.0 and h.supervision.prefix_mode == "instruction"
-    # cocktail_two leaves the outdated-R rule out; the other tasks keep the authors' default
-    assert _sample_config(compose(["task=cocktail_two"]), "reasoning", 0).supervision.use_outdated is False
-    assert h.supervision.use_outdated is True and g.supervision.use_outdated is True
+    # OneTwoVLA's method file leaves the outdated-R rule out (the library keeps the authors' default)
+    assert g.supervision.use_outdated is False and h.supervision.use_outdated is True
+    on = compose(["task=cocktail_two", "+sample.supervision.use_outdated=true"])
+    assert _sample_config(on, "reasoning", 0).supervision.use_outdated is True
     # the command line beats the task file, the task file beats the method file
     c = compose(["task=grounding_single", "+sample.supervision.grounding_pred_reasoning=0.2"])
     c = _sample_config(c, "reasoning", 0)

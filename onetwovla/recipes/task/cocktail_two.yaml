@@ -9,8 +9,3 @@ collect: {episodes: 150, seed: 0, failures: 0.0, interaction: 0.0, env: {pours: 
 env_kwargs: {pours: 2, rest_between_pours: true}
 eval_env_kwargs: {pours: 2, rest_between_pours: true}
 required_fields: [scene, plan, history, next_step]
-supervision:                               # onetwovla.data.supervision.SupervisionConfig overrides
-  use_outdated: false                      # no [BOR] from the outdated R in acting intervals (the
-                                           # appendix's optional rule (e)): at the rest pose it shows
-                                           # the start's observation with the start's R labelled
-                                           # [BOR], against [BOA] there at the start (README)
