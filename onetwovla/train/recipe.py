@@ -12,7 +12,8 @@ The recipe is a plain mapping (Hydra's composed config as a dict)::
 Derived sizes (vocabulary, special ids, object rows and width, proprio and action widths) are
 read from the dataset and the tokenizer here, not written in the recipe. The deployable
 checkpoint ``<run_dir>/checkpoints/step_*/model/`` holds the model (safetensors + config JSON), its
-tokenizer directory and ``policy.json`` (method, prefix mode, proprio offsets) for ``onetwovla-eval``.
+tokenizer directory and ``policy.json`` (method, prefix mode, proprio offsets, and the sampling and
+supervision rules it was trained with) for ``onetwovla-eval``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import json
 import logging
 import shutil
 from collections.abc import Iterable, Mapping
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -305,6 +306,8 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         "dataset": str(data_dir),
         "train_episodes": len(train_src.bounds),
         "val_episodes": 0 if val_src is None else len(val_src.bounds),
+        # how the samples were drawn (supervision rules included): a checkpoint says what trained it
+        "sample": asdict(scfg),
     }
 
     def export(m, directory: Path) -> None:

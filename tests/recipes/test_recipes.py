@@ -102,6 +102,10 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
             assert results[0].num_reasoning == 0 and said == []
         saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
         assert saved["state_token"] is False  # pi0's layout in every method unless overridden
+        meta = json.loads((res.checkpoint / "model" / "policy.json").read_text())
+        rules = meta["sample"]["supervision"]  # the checkpoint records the rules that trained it
+        assert rules["prefix_mode"] == meta["prefix_mode"]
+        assert rules["use_outdated"] is (method != "onetwovla")  # OneTwoVLA's method file sets it off
 
 
 def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):
