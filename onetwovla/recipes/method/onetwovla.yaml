@@ -12,9 +12,9 @@ loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_pass
 # No [BOR] from the outdated R in acting intervals (the appendix's optional rule (e); the authors
 # apply it where their cot.json has an outdated_content, our annotation gives every acting interval
 # one). Where a later state looks like an earlier one it labels the same (observation, R) [BOR]
-# and [BOA]: on cocktail_two OneTwoVLA scored 0/20 with it, 5/20 without; on Hotpot 81/120 without it
-# against 61/120 with it over two training seeds (README). +sample.supervision.use_outdated=true
-# restores it.
+# and [BOA]: on cocktail_two OneTwoVLA scored 0/20 with it, 7/40 without (two training seeds); on
+# Hotpot 81/120 without it against 61/120 with it over two training seeds (README).
+# +sample.supervision.use_outdated=true restores it.
 supervision: {use_outdated: false}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
