@@ -143,8 +143,8 @@ def job_train_budget(
     simulator, with the model in the loop; two main jobs measured 1.7x and 1.9x) and ``overhead_s``
     for the trainers' start-up and the report. The budget never exceeds ``train_minutes`` (a fast
     machine trains as long as without the bound) and never falls below ``floor_s`` (or the cap, if
-    smaller); ``floored``
-    says the bound could not be kept. ``job_minutes=None``: ``train_minutes`` as given."""
+    smaller); ``floored`` says the bound could not be kept. ``job_minutes=None``: ``train_minutes``
+    as given."""
     cap = float(train_minutes) * 60
     if job_minutes is None:
         return cap, False

@@ -75,9 +75,9 @@ def _main(cfg: DictConfig) -> None:
         )
         size = f"{budget / 60:.1f} min"
         print(
-            f"      training sized to {size} each: the job's {cfg.job_minutes} min, less the "
-            f"collection and an evaluation reserve of {cfg.eval_reserve:g}x its time"
-            + ("; this machine is too slow to keep the bound" if floored else ""),
+            f"      training sized to {size} each: what the job's {cfg.job_minutes} min leave after the "
+            f"collection and an evaluation reserve of {cfg.eval_reserve:g}x its time, at most "
+            f"{cfg.train_minutes} min" + ("; this machine is too slow to keep the bound" if floored else ""),
             flush=True,
         )
 
