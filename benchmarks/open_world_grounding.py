@@ -8,7 +8,7 @@ objects appear in neither. Both methods are the same tiny OneTwoVLA recipe; OneT
 turn (distractors from ``seen_robot``), on held-out seeds.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/open_world_grounding.py --root runs/open_world \\
-        --episodes 300 --vl-samples 4000 --train-minutes 12 --eval-episodes 20
+        --episodes 300 --vl-samples 4000 --train-minutes 12 --eval-episodes 20 [--override KEY=VALUE]
 
 Prints two markdown tables, written with their JSON to --root: end-to-end success (the target
 lifted) and reasoning grounding (the first reasoning names the target, ``open_world_reasoning.py``).
@@ -53,6 +53,12 @@ def main() -> None:
         type=float,
         default=0.5,
         help="P([BOR] + reasoning) in robot grounding intervals, the same for both methods",
+    )
+    ap.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        help="a recipe override for both methods' training and evaluation (repeatable): object_names=true",
     )
     ap.add_argument("--parallel", type=int, default=2)
     ap.add_argument("--skip-train", action="store_true")
@@ -102,6 +108,7 @@ def main() -> None:
         f"root={root}",
         "threads=1",
         f"+sample.supervision.grounding_pred_reasoning={args.grounding_pred_reasoning}",
+        *args.override,
     ]
     data = {
         "onetwovla": [f"task.dataset={robot}"],  # the trainer reads the VL shards directly

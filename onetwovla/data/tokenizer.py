@@ -159,18 +159,30 @@ class OneTwoTokenizer:
         min_frequency: int = 1,
         span_words: bool = False,
         max_token_length: int | None = None,
+        isolate: Sequence[str] = (),
     ) -> OneTwoTokenizer:
         """Train a byte-level BPE on ``corpus``; ids 0-5 are the special tokens in ``SPECIAL_TOKENS``
         order, then the 256 byte symbols, then merges up to ``vocab_size``.
 
         ``span_words=True`` lets merges cross word boundaries (no regex pre-split), so recurring
         phrases of templated text become single tokens; ``max_token_length`` caps a token's length.
+        ``isolate``: phrases (object names) split off before BPE wherever they occur as whole words,
+        so no merge joins them to their neighbours: a name encodes to the same ids inside a sentence
+        as on its own (what ``OneTwoVLAConfig.category_tokens`` relies on).
         """
-        from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+        from tokenizers import Regex, Tokenizer, decoders, models, pre_tokenizers, trainers
         from transformers import PreTrainedTokenizerFast
 
         tok = Tokenizer(models.BPE())
-        tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=not span_words)
+        byte_level = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=not span_words)
+        names = sorted({str(n) for n in isolate if str(n).strip()}, key=lambda n: (-len(n), n))
+        if names:
+            # longest first, so "blue cube" is split off before a shorter name inside it could be
+            pattern = r"(?<![\w-])(?:" + "|".join(_regex_escape(n) for n in names) + r")(?![\w-])"
+            split = pre_tokenizers.Split(Regex(pattern), behavior="isolated")
+            tok.pre_tokenizer = pre_tokenizers.Sequence([split, byte_level])
+        else:
+            tok.pre_tokenizer = byte_level
         tok.decoder = decoders.ByteLevel()
         min_size = len(SPECIAL_TOKENS) + 256
         if vocab_size < min_size:
@@ -194,6 +206,18 @@ class OneTwoTokenizer:
         )
         ids = {t: tok.token_to_id(t) for t in SPECIAL_TOKENS}
         return cls(hf, ids, source="built:phrase-bpe" if span_words else "built")
+
+    def name_ids(self, name: str) -> list[int]:
+        """Ids of ``name`` on its own, checked to be what it encodes to inside a sentence (a
+        tokenizer built with ``isolate`` holding ``name``); ValueError otherwise."""
+        ids = self.encode(name)
+        probe = self.encode(f"Pick up the {name}, then")
+        if not ids or not any(probe[i : i + len(ids)] == ids for i in range(len(probe) - len(ids) + 1)):
+            raise ValueError(
+                f"tokenizer ({self.source}): {name!r} encodes to {ids} alone but not inside a sentence "
+                f"({probe}); build it with isolate=[..., {name!r}]"
+            )
+        return ids
 
     def save(self, directory: str | os.PathLike) -> None:
         """Write a standard tokenizer directory plus ``onetwovla_tokenizer.json`` (special ids)."""
@@ -275,3 +299,8 @@ def _load_hf(directory: Path):
             "SentencePiece model with transformers first)"
         )
     return PreTrainedTokenizerFast.from_pretrained(str(directory), local_files_only=True)
+
+
+def _regex_escape(text: str) -> str:
+    """``text`` as a literal in the tokenizers library's (Oniguruma) regular expressions."""
+    return "".join("\\" + c if not (c.isalnum() or c == " ") else c for c in text)

@@ -150,6 +150,14 @@ class OneTwoVLAConfig:
     normalised value is set to 0 before encoding. For columns measured from the gripper (the
     env's ``held`` and ``grasp_dx/dy/dz``), which are stale in a snapshot taken before the gripper
     moved and otherwise read like the current row's."""
+    category_tokens: tuple[tuple[int, ...], ...] = ()
+    """Token ids of each object category's name, category ids 1..``num_object_categories`` in
+    order (``()``: off; an empty name embeds to zero). When set, an object token carries the mean
+    of its name's token embeddings (the text embedding table, shared with the prefix and the LM
+    head) in place of a learned per-category embedding: a row and the words that name it start
+    alike and learn together, as a pretrained VLM's image features already align with the words
+    for what they show. The tokenizer must encode each name to these ids inside sentences
+    (``OneTwoTokenizer.build``'s ``isolate``); the recipes build both with ``object_names=true``."""
     num_cameras: int = 2
     """Cameras per observation, in ``keys.CAMERAS`` order."""
     image_size: int = 64
@@ -242,6 +250,20 @@ class OneTwoVLAConfig:
                 f"reference_blank_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
                 f"object_dim={self.object_dim})"
             )
+        names = tuple(tuple(int(i) for i in ids) for ids in self.category_tokens)
+        object.__setattr__(self, "category_tokens", names)
+        if names:
+            if len(names) != self.num_object_categories:
+                raise ValueError(
+                    f"category_tokens holds {len(names)} names, num_object_categories is "
+                    f"{self.num_object_categories} (one name per category id 1..num_object_categories)"
+                )
+            for cat, ids in enumerate(names, start=1):
+                if any(not 0 <= i < self.vocab_size for i in ids):
+                    raise ValueError(
+                        f"category_tokens[{cat - 1}] (category {cat}): {list(ids)} must be token ids in "
+                        f"[0, vocab_size={self.vocab_size})"
+                    )
         if self.num_cameras > len(keys.CAMERAS):
             raise ValueError(
                 f"num_cameras ({self.num_cameras}) > cameras named in keys.CAMERAS {keys.CAMERAS}"

@@ -142,7 +142,11 @@ class OneTwoVLA(nn.Module):
             self.vision_projector = nn.Linear(self.vision.out_dim, b.width)
         if config.uses_objects:
             self.objects = ObjectEncoder(
-                config.object_dim, config.num_object_categories, b.width, config.reference_blank_columns
+                config.object_dim,
+                config.num_object_categories,
+                b.width,
+                config.reference_blank_columns,
+                config.category_tokens,
             )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
@@ -276,6 +280,7 @@ class OneTwoVLA(nn.Module):
                 parts.append(feats)
                 masks.append(torch.ones(feats.shape[:2], dtype=torch.bool, device=feats.device))
         if c.uses_objects:
+            names = self.objects.name_embeddings(self.backbone.embed) if self.objects.named else None
             for frame, _, obj_key in frames:
                 rows = _require(td, obj_key, owner).float()
                 if rows.ndim != 3 or rows.shape[1] != c.max_objects:
@@ -283,7 +288,7 @@ class OneTwoVLA(nn.Module):
                         f"{obj_key}: expected shape (B, {c.max_objects}, {c.object_dim}), "
                         f"got {tuple(rows.shape)}"
                     )
-                tok, m = self.objects(rows, frame, obj_key)
+                tok, m = self.objects(rows, frame, obj_key, name_embed=names)
                 parts.append(tok)
                 masks.append(m)
         if c.state_token:

@@ -8,9 +8,15 @@ The features are standardised first with per-column mean/std of the visible rows
 data (``set_normalization``; identity until set), as proprio and actions are: raw positions in
 metres vary by a few centimetres between scenes, too little signal for a linear projection to
 read at grasping precision within a short training run.
+
+With ``category_tokens`` (``OneTwoVLAConfig.category_tokens``) the category part of a token is the
+mean of the category name's token embeddings, passed in by the model from its text embedding table
+(``forward(..., name_embed=...)``), instead of ``category_embed[id]``.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -20,11 +26,32 @@ from onetwovla.data import keys
 
 class ObjectEncoder(nn.Module):
     def __init__(
-        self, object_dim: int, num_categories: int, width: int, reference_blank: tuple[int, ...] = ()
+        self,
+        object_dim: int,
+        num_categories: int,
+        width: int,
+        reference_blank: tuple[int, ...] = (),
+        category_tokens: Sequence[Sequence[int]] = (),
     ) -> None:
         super().__init__()
         self.num_categories = num_categories
-        self.category_embed = nn.Embedding(num_categories + 1, width)
+        self.named = bool(category_tokens)
+        if self.named:
+            if len(category_tokens) != num_categories:
+                raise ValueError(
+                    f"category_tokens: {len(category_tokens)} names for {num_categories} categories"
+                )
+            longest = max(1, max(len(ids) for ids in category_tokens))
+            table = torch.zeros(num_categories + 1, longest, dtype=torch.long)
+            mask = torch.zeros(num_categories + 1, longest, dtype=torch.bool)
+            for cat, ids in enumerate(category_tokens, start=1):
+                table[cat, : len(ids)] = torch.as_tensor(list(ids))
+                mask[cat, : len(ids)] = True
+            # not saved: they follow the config; row 0 (empty rows) has no name and embeds to zero
+            self.register_buffer("name_tokens", table, persistent=False)
+            self.register_buffer("name_mask", mask, persistent=False)
+        else:
+            self.category_embed = nn.Embedding(num_categories + 1, width)
         self.visible_embed = nn.Embedding(2, width)
         self.feature_proj = nn.Linear(object_dim - keys.OBJ_FEATURES, width)
         self.frame_embed = nn.Embedding(2, width)  # 0 = current observation, 1 = reference
@@ -53,8 +80,20 @@ class ObjectEncoder(nn.Module):
         self.feature_mean.copy_(mean)
         self.feature_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
 
-    def forward(self, rows: Tensor, frame: int, key: str = keys.OBJECTS) -> tuple[Tensor, Tensor]:
-        """(B, K, D_obj) rows -> tokens (B, K, W) and mask (B, K) (True on non-empty rows)."""
+    def name_embeddings(self, embed: Callable[[Tensor], Tensor]) -> Tensor:
+        """(C + 1, W): each category name's mean token embedding under ``embed`` (token ids -> vectors,
+        the model's text embedding); zero for row 0."""
+        if not self.named:
+            raise RuntimeError("this ObjectEncoder has no category_tokens")
+        w = self.name_mask.to(torch.float32)[..., None]
+        e = embed(self.name_tokens)  # (C + 1, L, W)
+        return (e * w.to(e.dtype)).sum(1) / w.sum(1).clamp_min(1.0).to(e.dtype)
+
+    def forward(
+        self, rows: Tensor, frame: int, key: str = keys.OBJECTS, name_embed: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """(B, K, D_obj) rows -> tokens (B, K, W) and mask (B, K) (True on non-empty rows).
+        ``name_embed`` ((C + 1, W), from :meth:`name_embeddings`) is required with ``category_tokens``."""
         if rows.shape[-1] != self.feature_proj.in_features + keys.OBJ_FEATURES:
             raise ValueError(
                 f"{key}: rows have width {rows.shape[-1]}, the model expects "
@@ -73,6 +112,12 @@ class ObjectEncoder(nn.Module):
         feats = feats * visible[..., None]  # hidden rows carry no features
         if frame == 1:
             feats = feats * self.reference_keep  # columns blanked in the reference rows
-        tokens = self.category_embed(cat) + self.visible_embed(visible) + self.feature_proj(feats)
+        if self.named:
+            if name_embed is None:
+                raise ValueError("ObjectEncoder with category_tokens needs name_embed (name_embeddings)")
+            category = name_embed[cat]
+        else:
+            category = self.category_embed(cat)
+        tokens = category + self.visible_embed(visible) + self.feature_proj(feats)
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

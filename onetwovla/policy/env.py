@@ -150,6 +150,16 @@ def make_env(
     import onetwovla.envs  # noqa: F401  (registers the tasks)
 
     g = gym.make(env_id, **(env_kwargs or {})) if isinstance(env_id, str) else env_id()
+    rows = getattr(g.observation_space, "spaces", {}).get(L.OBS_OBJECTS)
+    want = (layout.max_objects, layout.object_dim)
+    if layout.use_objects and rows is not None and tuple(rows.shape) != want:
+        name = env_id if isinstance(env_id, str) else type(g.unwrapped).__name__
+        raise ValueError(
+            f"{name}: the env gives {tuple(rows.shape)} object rows, the policy reads {want} (its "
+            f"training data's): make the env with num_objects={layout.max_objects} (in a recipe, "
+            f"task.eval_env_kwargs.num_objects={layout.max_objects}, with a leading + where the task "
+            f"file does not set it) or collect the data with the env's num_objects"
+        )
     for w in gym_wrappers:
         g = w(g)
     g = EpisodeSeeds(g, seeds)

@@ -14,6 +14,8 @@ run_dir: ${root}/${task.id}/${method.name}
 threads: 1                                 # torch threads (two cores: two runs side by side)
 tokenizer: phrase                          # phrase: byte BPE merging across words (short sequences); word
 vocab_size: 1024                           # tokenizer built from the dataset's texts
+object_names: false                        # object tokens carry their category name's text embedding
+                                           # (the tokenizer keeps catalogue names whole); README "Notes on choices"
 val_fraction: 0.1                          # episodes held out for the validation loss
 
 model:

@@ -12,15 +12,25 @@ format), so models trained with either load the same way.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 from onetwovla.data.tokenizer import OneTwoTokenizer
 
 
 def build_phrase_tokenizer(
-    corpus: Iterable[str], vocab_size: int = 1024, min_frequency: int = 2, max_token_length: int = 48
+    corpus: Iterable[str],
+    vocab_size: int = 1024,
+    min_frequency: int = 2,
+    max_token_length: int = 48,
+    isolate: Sequence[str] = (),
 ) -> OneTwoTokenizer:
-    """Byte-level BPE whose merges may span spaces (tokens up to ``max_token_length`` characters)."""
+    """Byte-level BPE whose merges may span spaces (tokens up to ``max_token_length`` characters);
+    the phrases in ``isolate`` (object names) are never merged with their neighbours."""
     return OneTwoTokenizer.build(
-        corpus, vocab_size, min_frequency=min_frequency, span_words=True, max_token_length=max_token_length
+        corpus,
+        vocab_size,
+        min_frequency=min_frequency,
+        span_words=True,
+        max_token_length=max_token_length,
+        isolate=isolate,
     )

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -85,15 +85,18 @@ def vision_language_source(method: Mapping) -> FrameSource | None:
     return VLDataset(root).source(limit=None if limit is None else int(limit))
 
 
-def build_tokenizer(kind: str, texts: list[str], vocab_size: int) -> OneTwoTokenizer:
+def build_tokenizer(
+    kind: str, texts: list[str], vocab_size: int, isolate: Sequence[str] = ()
+) -> OneTwoTokenizer:
     """``phrase`` (merges across words, see :mod:`onetwovla.train.phrase_tokenizer`) or ``word``
-    (``OneTwoTokenizer.build``)."""
+    (``OneTwoTokenizer.build``); ``isolate``: names kept apart from their neighbours (the recipes'
+    ``object_names``)."""
     if kind == "phrase":
         from onetwovla.train.phrase_tokenizer import build_phrase_tokenizer
 
-        return build_phrase_tokenizer(texts, vocab_size)
+        return build_phrase_tokenizer(texts, vocab_size, isolate=isolate)
     if kind == "word":
-        return OneTwoTokenizer.build(texts, vocab_size=vocab_size)
+        return OneTwoTokenizer.build(texts, vocab_size=vocab_size, isolate=isolate)
     raise ValueError(f"tokenizer must be 'phrase' or 'word', got {kind!r}")
 
 
@@ -156,7 +159,11 @@ def model_config(
     sampler: TrainingSampler,
     sample_cfg: SampleConfig,
     overrides: Mapping | None = None,
+    object_names: bool = False,
 ):
+    """The model configuration of a recipe. ``object_names``: object tokens carry their catalogue
+    category's name embedding (``OneTwoVLAConfig.category_tokens``; ``tok`` built with the names
+    isolated, :func:`category_names`)."""
     from onetwovla.envs.catalogue import NUM_CATEGORIES
     from onetwovla.modules import OneTwoVLAConfig
 
@@ -200,7 +207,21 @@ def model_config(
             v["cnn_channels"] = tuple(v["cnn_channels"])
         over["vision"] = VisionConfig(**v)
     derived.update(over)
-    return makers[size](**derived).with_tokenizer(tok)
+    mcfg = makers[size](**derived).with_tokenizer(tok)
+    if object_names and sampler.object_dim > 0:
+        names = category_names()  # ids 1..len(names); NUM_CATEGORIES keeps one more, unnamed
+        ids = tuple(
+            tuple(tok.name_ids(names[c - 1])) if c <= len(names) else () for c in range(1, NUM_CATEGORIES + 1)
+        )
+        mcfg = replace(mcfg, category_tokens=ids)
+    return mcfg
+
+
+def category_names() -> list[str]:
+    """The catalogue's category names, in category-id order (what ``object_names`` isolates)."""
+    from onetwovla.envs.catalogue import CATALOGUE
+
+    return [e.name for e in CATALOGUE]
 
 
 def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
@@ -268,6 +289,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
             f"task.dataset {data_dir} does not exist: collect it first (onetwovla-collect)"
         )
     tcfg = TrainConfig.from_dict(dict(cfg.get("train", {})))
+    object_names = bool(cfg.get("object_names", False))
 
     src = FrameSource.from_dataset(data_dir)
     train_src, val_src = split_source(src, float(cfg.get("val_fraction", 0.1)), seed=tcfg.seed)
@@ -277,7 +299,12 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         tok = OneTwoTokenizer.load(tok_dir)
     else:
         anns = [*src.annotations, *(vl_src.annotations if vl_src is not None else ())]
-        tok = build_tokenizer(cfg.get("tokenizer", "phrase"), corpus(anns), int(cfg.get("vocab_size", 1024)))
+        tok = build_tokenizer(
+            cfg.get("tokenizer", "phrase"),
+            corpus(anns),
+            int(cfg.get("vocab_size", 1024)),
+            isolate=category_names() if object_names else (),
+        )
         tok.save(tok_dir)
     scfg = _sample_config(cfg, method["prefix_mode"], tcfg.seed)
     # the replay buffers' memmaps live in the run folder, so a killed run's are removed when it resumes
@@ -293,7 +320,9 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")
 
-    mcfg = model_config(cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, model_overrides(cfg))
+    mcfg = model_config(
+        cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, model_overrides(cfg), object_names
+    )
     torch.manual_seed(tcfg.seed)  # the initial weights follow the run's seed (a resumed run loads its own)
     model = OneTwoVLA(mcfg)
     model.set_normalization(sampler.stats())

@@ -65,6 +65,35 @@ def test_save_load_round_trip(tok, tmp_path):
     assert plain.convert_tokens_to_ids("[BOR]") == tok.bor_id
 
 
+NAMED = [
+    "I need to pick up the black mouse, which is to the left of the blue cube.",
+    "Pick up the black mouse.",
+    "Hand me the blue cube, then the black mouse.",
+] * 6
+
+
+def test_isolated_names_encode_alike_inside_sentences(tmp_path):
+    """Merging across words joins a name to its neighbours ("the black mouse,"); with the names
+    isolated it encodes to the same ids alone and in any sentence, and the tokenizer keeps that
+    when saved."""
+    from onetwovla.train.phrase_tokenizer import build_phrase_tokenizer
+
+    merged = build_phrase_tokenizer(NAMED, vocab_size=400)
+    with pytest.raises(ValueError, match="'black mouse'.*isolate"):
+        merged.name_ids("black mouse")
+    tok = build_phrase_tokenizer(NAMED, vocab_size=400, isolate=["black mouse", "blue cube", "cube"])
+    mouse, cube = tok.name_ids("black mouse"), tok.name_ids("blue cube")
+    for text in NAMED[:3]:
+        ids = tok.encode(text)
+        assert tok.decode(ids) == text
+        windows = {tuple(ids[i : i + len(mouse)]) for i in range(len(ids))}
+        assert tuple(mouse) in windows
+    assert tuple(cube) != tuple(tok.encode("cube"))  # the longer name wins over the one inside it
+    tok.save(tmp_path / "tok")
+    back = OneTwoTokenizer.load(tmp_path / "tok")
+    assert back.name_ids("black mouse") == mouse and back.encode(NAMED[2]) == tok.encode(NAMED[2])
+
+
 def _foreign_dir(tmp_path, extra_tokens):
     """A tokenizer directory that knows nothing of our special tokens (like a user's PaliGemma)."""
     from tokenizers import Tokenizer, models, pre_tokenizers

@@ -134,3 +134,37 @@ def test_object_features_are_standardised_and_optional_in_checkpoints(tmp_path):
     save_file(state, str(w_path))
     old = OneTwoVLA.from_pretrained(tmp_path / "m")
     torch.testing.assert_close(old.objects.feature_std, torch.ones(n))
+
+
+def test_named_categories_embed_through_the_text_table(tmp_path):
+    """With ``category_tokens`` an object token's category part is its name's mean token embedding
+    (the prefix text's, scaled as Gemma scales it): a loss on object tokens trains the name's text
+    embeddings, and a checkpoint rebuilds the table from its config."""
+    cfg = OneTwoVLAConfig.tiny(max_objects=3, num_object_categories=3, category_tokens=((7, 8), (9,), ()))
+    model = OneTwoVLA(cfg)
+    assert not hasattr(model.objects, "category_embed")
+    rows = torch.zeros(1, 3, cfg.object_dim)
+    rows[0, :, keys.OBJ_CATEGORY] = torch.tensor([1.0, 2.0, 3.0])
+    rows[0, :, keys.OBJ_VISIBLE] = 1.0
+    enc = model.objects
+    names = enc.name_embeddings(model.backbone.embed)
+    tokens, mask = enc(rows, 0, name_embed=names)
+    assert mask.all()
+    emb = model.backbone.embed(torch.tensor([7, 8, 9]))
+    rest = enc.visible_embed.weight[1] + enc.feature_proj.bias + enc.frame_embed.weight[0]
+    torch.testing.assert_close(tokens[0, 0], emb[:2].mean(0) + rest)
+    torch.testing.assert_close(tokens[0, 1], emb[2] + rest)
+    torch.testing.assert_close(tokens[0, 2], rest)  # an unnamed category adds nothing
+    with pytest.raises(ValueError, match="name_embed"):
+        enc(rows, 0)
+    tokens[0, 0].sum().backward()
+    grad = model.backbone.embed_tokens.weight.grad
+    assert grad[[7, 8]].abs().sum() > 0 and grad[9].abs().sum() == 0 and grad[10:].abs().sum() == 0
+
+    model.eval().save_pretrained(tmp_path / "m")
+    loaded = OneTwoVLA.from_pretrained(tmp_path / "m").eval()
+    assert loaded.config.category_tokens == ((7, 8), (9,), ())
+    td = cfg.fake_batch(2)
+    with torch.no_grad():
+        a, b = model.embed_prefix(td)[0], loaded.embed_prefix(td)[0]
+    torch.testing.assert_close(a, b)

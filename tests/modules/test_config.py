@@ -1,4 +1,5 @@
 import dataclasses
+import json
 
 import pytest
 import torch
@@ -43,6 +44,8 @@ def test_pi0_shape_on_meta_device():
         (dict(boa_id=600), "vocab_size"),
         (dict(object_dim=2), "at least one feature"),
         (dict(reference_blank_columns=(1,)), "feature columns"),
+        (dict(num_object_categories=3, category_tokens=((7,), (8,))), "one name per category"),
+        (dict(num_object_categories=2, category_tokens=((7,), (512,))), r"category 2\): \[512\]"),
         (dict(num_cameras=3), "cameras"),
         (dict(time_scale=0.9, time_offset=0.2), "flow times"),
     ],
@@ -63,6 +66,8 @@ def test_config_json_round_trip():
     cfg = OneTwoVLAConfig.tiny_pixels(num_cameras=1)
     back = OneTwoVLAConfig.from_dict(dataclasses.asdict(cfg))
     assert back == cfg
+    named = OneTwoVLAConfig.tiny(num_object_categories=3, category_tokens=((7, 8), (), (9,)))
+    assert OneTwoVLAConfig.from_dict(json.loads(named.to_json())) == named  # JSON lists back to tuples
     with pytest.raises(ValueError, match="unknown"):
         OneTwoVLAConfig.from_dict({**cfg.to_dict(), "colour": 1})
 

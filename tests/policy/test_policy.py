@@ -233,6 +233,17 @@ def test_dual_system_answer_arrives_after_latency_while_acting_on_stale_command(
     assert actor.act_states[2][0, :, 0].tolist() == pytest.approx([x[5].item(), x[9].item(), x[10].item()])
 
 
+def test_env_whose_object_rows_differ_from_the_policys_is_refused_by_name():
+    """A dataset collected with 12 rows and an env made with 4 (the grounding task recipes' eval
+    default) would fail deep inside the policy; make_env names both shapes and the fix."""
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match=rf"FakeTask: the env gives \({K}, {D_OBJ}\).*num_objects={K + 2}"):
+        make_env(partial(FakeTask, horizon=4), replace(LAYOUT, max_objects=K + 2), seeds=[1])
+    pixels_only = replace(LAYOUT, max_objects=K + 2, use_objects=False)
+    assert make_env(partial(FakeTask, horizon=4), pixels_only, seeds=[1]) is not None
+
+
 def test_policy_config_errors_name_the_field():
     with pytest.raises(ValueError, match="method"):
         PolicyConfig(method="pi0")

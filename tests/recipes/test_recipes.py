@@ -72,6 +72,31 @@ def test_two_fresh_runs_with_one_seed_train_the_same(hotpot_dataset, tmp_path):
     assert runs["a"][0] != runs["c"][0]
 
 
+def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, tmp_path):
+    """``object_names=true``: the tokenizer keeps every catalogue name whole, the checkpoint's config
+    holds each category's name ids, and the policy it saves evaluates."""
+    from onetwovla.data.tokenizer import OneTwoTokenizer
+    from onetwovla.envs.catalogue import NUM_CATEGORIES, by_name
+    from onetwovla.train.recipe import category_names
+
+    torch.set_num_threads(1)
+    cfg = compose(["object_names=true", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY])
+    res = train_from_recipe(cfg)
+    model_dir = res.checkpoint / "model"
+    saved = json.loads((model_dir / "config.json").read_text())["config"]["category_tokens"]
+    tok = OneTwoTokenizer.load(model_dir / "tokenizer")
+    names = category_names()
+    assert len(saved) == NUM_CATEGORIES and saved[len(names) :] == [[]] * (NUM_CATEGORIES - len(names))
+    for name in ("beef", "hotpot strainer", "orange-flavored vodka"):
+        ids = saved[by_name(name).category_id - 1]
+        assert ids == tok.name_ids(name) == tok.encode(name)
+    sentence = tok.encode("Put the green bok choy into the hotpot strainer.")
+    strainer = saved[by_name("hotpot strainer").category_id - 1]
+    assert any(sentence[i : i + len(strainer)] == strainer for i in range(len(sentence)))
+    summary, results, _ = evaluate_from_recipe(cfg)
+    assert summary["episodes"] == 1 and results[0].num_reasoning >= 1
+
+
 @pytest.mark.slow
 def test_baselines_keep_pi0s_layout_without_the_state_token():
     from onetwovla.train.recipe import model_overrides
