@@ -36,11 +36,7 @@ class ObjectEncoder(nn.Module):
         super().__init__()
         self.num_categories = num_categories
         self.named = bool(category_tokens)
-        if self.named:
-            if len(category_tokens) != num_categories:
-                raise ValueError(
-                    f"category_tokens: {len(category_tokens)} names for {num_categories} categories"
-                )
+        if self.named:  # one name per category id 1..num_categories (OneTwoVLAConfig checks it)
             longest = max(1, max(len(ids) for ids in category_tokens))
             table = torch.zeros(num_categories + 1, longest, dtype=torch.long)
             mask = torch.zeros(num_categories + 1, longest, dtype=torch.bool)
@@ -85,9 +81,9 @@ class ObjectEncoder(nn.Module):
         the model's text embedding); zero for row 0."""
         if not self.named:
             raise RuntimeError("this ObjectEncoder has no category_tokens")
-        w = self.name_mask.to(torch.float32)[..., None]
         e = embed(self.name_tokens)  # (C + 1, L, W)
-        return (e * w.to(e.dtype)).sum(1) / w.sum(1).clamp_min(1.0).to(e.dtype)
+        w = self.name_mask.to(e.dtype)[..., None]
+        return (e * w).sum(1) / w.sum(1).clamp_min(1.0)
 
     def forward(
         self, rows: Tensor, frame: int, key: str = keys.OBJECTS, name_embed: Tensor | None = None
