@@ -11,7 +11,9 @@ turn (distractors from ``seen_robot``), on held-out seeds.
         --episodes 300 --vl-samples 4000 --train-minutes 12 --eval-episodes 20 [--override KEY=VALUE]
 
 Prints two markdown tables, written with their JSON to --root: end-to-end success (the target
-lifted) and reasoning grounding (the first reasoning names the target, ``open_world_reasoning.py``).
+lifted; with the episodes whose first close of the gripper was nearest the target, the action's
+choice of object whether or not the grasp held) and reasoning grounding (the first reasoning names
+the target, ``open_world_reasoning.py``).
 """
 
 from __future__ import annotations
@@ -172,9 +174,13 @@ def main() -> None:
         cells = []
         for split in SPLITS:
             s = table[m][split]
+            fc = s.get("first_close") or {}
+            near = f"; first close nearest the target {fc.get('on_target', 0)}/{s['episodes']}"
+            if fc.get("median_target_cm") is not None:
+                near += f", median {fc['median_target_cm']:.1f} cm from it"
             cells.append(
                 f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%; "
-                f"{s['wrong_object']} wrong object)"
+                f"{s['wrong_object']} wrong object{near})"
             )
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     md = "\n".join(lines)

@@ -2,6 +2,12 @@
 a LeRobot dataset (paper Sec. 3.2; the simulated stand-in for teleoperated data and VLM labels).
 
     onetwovla-collect task=Hotpot episodes=100 root=datasets/hotpot seed=0 failures=0.3 interaction=0.2
+    onetwovla-collect recipe=grounding_single root=datasets/grounding_single
+
+* ``recipe``: a task recipe's id (``recipes/task/<id>.yaml``): its env and its ``collect`` block
+  (episodes, seed, failures, interaction, object rows, env switches) become the defaults, so the
+  data match what the recipe trains and evaluates on; options given on the command line still
+  win; ``root`` defaults to ``datasets/<id>``;
 
 * ``failures``: fraction of episodes with the task's injected failure (Hotpot: misaligned strainer
   grasp; TomatoEgg: oil bottle slip), so the data holds recovery behaviour;
@@ -39,6 +45,7 @@ class CollectConfig:
     """Options of ``onetwovla-collect`` (every field is a Hydra override ``name=value``)."""
 
     task: str = "Hotpot"  # one of onetwovla.envs.TASKS
+    recipe: str | None = None  # a task recipe id: its env and collect block as defaults
     episodes: int = 10  # episodes the dataset should hold when done (resume continues to this count)
     root: str = "datasets/${task}"  # dataset folder
     seed: int = 0
@@ -79,6 +86,62 @@ def episode_variant(
     elif inter and task == "Cocktail":
         kw["ask" if pick < 0.5 else "interruption"] = True
     return kw, seeds
+
+
+def from_recipe(cfg: CollectConfig, given: set[str] = frozenset()) -> CollectConfig:
+    """``cfg`` with its task recipe's env and ``collect`` block filled in where the command line
+    gave no value (``given``: the option names it set); ``cfg`` itself when it names no recipe."""
+    if cfg.recipe is None:
+        return cfg
+    import dataclasses
+
+    import onetwovla.recipes
+
+    folder = Path(onetwovla.recipes.__file__).parent / "task"
+    path = folder / f"{cfg.recipe}.yaml"
+    if not path.is_file():
+        known = sorted(q.stem for q in folder.glob("*.yaml"))
+        raise ValueError(f"recipe={cfg.recipe!r}: no task recipe {path}; known: {known}")
+    task = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    block = dict(task.get("collect") or {})
+    fields = {f.name for f in dataclasses.fields(CollectConfig)} - {
+        "task",
+        "recipe",
+        "root",
+        "hydra",
+        "defaults",
+    }
+    unknown = sorted(set(block) - fields)
+    if unknown:
+        raise ValueError(
+            f"{path}: collect options {unknown} are not onetwovla-collect options {sorted(fields)}"
+        )
+    name = task.get("name")
+    if "task" in given and cfg.task != name:
+        raise ValueError(
+            f"recipe={cfg.recipe} collects task {name} ({path}), the command line says task={cfg.task}: "
+            "give one of them"
+        )
+    out = {"task": name}
+    if "root" not in given:
+        out["root"] = f"datasets/{cfg.recipe}"
+    for k, v in block.items():
+        if k == "env":
+            out["env"] = {**dict(v or {}), **dict(cfg.env)}  # the command line's switches win
+        elif k not in given:
+            out[k] = v
+    return dataclasses.replace(cfg, **out)
+
+
+def _given_options() -> set[str]:
+    """Top-level option names set on this run's command line (``+env.x=1`` -> ``env``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    names = set()
+    for o in HydraConfig.get().overrides.task:
+        key = o.split("=", 1)[0].lstrip("+~")
+        names.add(key.split(".", 1)[0])
+    return names
 
 
 _ENVS: dict = {}
@@ -139,7 +202,7 @@ def collect(cfg: CollectConfig) -> dict:
             raise ValueError(f"{name}={v} must lie in [0, 1]")
     root = Path(cfg.root)
     # the settings that decide the episodes' content (a resume must use the same ones)
-    ignore = ("episodes", "workers", "root", "commit_every", "hydra", "defaults")
+    ignore = ("episodes", "workers", "root", "commit_every", "recipe", "hydra", "defaults")
     settings = {k: v for k, v in asdict(cfg).items() if k not in ignore}
     settings["env"] = dict(settings["env"])
     marker = root / "collect.json"
@@ -217,7 +280,7 @@ def _main(cfg) -> None:
         datasets.disable_progress_bars()
     except ImportError:
         pass
-    conf = OmegaConf.to_object(cfg)
+    conf = from_recipe(OmegaConf.to_object(cfg), _given_options())
     summary = collect(conf)
     print(json.dumps(summary))
 

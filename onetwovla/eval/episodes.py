@@ -12,6 +12,10 @@
 ``ev.questions``           times the robot spoke (``robot_said``)
 ``ev.answers``             human answers to the robot's questions
 ``ev.reference_type``      grounding reference type index in ``REFERENCE_TYPES`` (-1: none)
+``ev.close_target_mm``     grounding: the tool point's distance to the target's grasp point at
+                           the episode's first close, in mm (-1: no close yet, or no such task)
+``ev.close_on_target``     grounding: 1 when that first close was nearest the target among the
+                           scene's objects, 0 when nearest another one (-1: no close)
 =========================  ====================================================================
 
 An interaction counts as handled when the episode then succeeds (the human's request changes
@@ -36,6 +40,8 @@ COUNTERS = (
     "ev.questions",
     "ev.answers",
     "ev.reference_type",
+    "ev.close_target_mm",
+    "ev.close_on_target",
 )
 
 
@@ -45,6 +51,7 @@ class EpisodeEvents(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.c = {k: 0 for k in COUNTERS}
+        self.c["ev.close_target_mm"] = self.c["ev.close_on_target"] = -1
         self.pending_failures = 0
         ref = info.get("reference_type")
         if ref is None:
@@ -77,6 +84,9 @@ class EpisodeEvents(gym.Wrapper):
                 self.c["ev.questions"] += 1
             elif kind == "request_done":
                 self.c["ev.requests_followed"] += 1
+            elif kind == "first_close":
+                self.c["ev.close_target_mm"] = round(10.0 * float(ev["target_cm"]))
+                self.c["ev.close_on_target"] = int(bool(ev["on_target"]))
 
     def _info(self, info: dict) -> dict:
         out = dict(info)
@@ -105,6 +115,12 @@ class EpisodeResult:
     questions: int = 0
     answers: int = 0
     reference_type: str | None = None
+    first_close_cm: float | None = None
+    """Grounding tasks: the tool point's distance to the target's grasp point at the episode's first
+    close of the gripper (None: it never closed)."""
+    first_close_on_target: bool | None = None
+    """Grounding tasks: that first close was nearer the target than any other scene object (the
+    action's choice of object, grasped or not); None: it never closed."""
     num_reasoning: int = 0
     num_unparseable: int = 0
     num_truncated: int = 0

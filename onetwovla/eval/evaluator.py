@@ -237,6 +237,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         completion = run_time
     success = bool(g("ev.success")) or bool(g("success"))
     interactions = int(g("ev.interactions"))
+    close_mm, on_target = int(g("ev.close_target_mm")), int(g("ev.close_on_target"))
     return EpisodeResult(
         task=cfg.task,
         seed=int(g("episode_seed")),
@@ -251,6 +252,8 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         questions=int(g("ev.questions")),
         answers=int(g("ev.answers")),
         reference_type=REFERENCE_TYPES[ref] if ref >= 0 else None,
+        first_close_cm=close_mm / 10.0 if close_mm >= 0 else None,
+        first_close_on_target=bool(on_target) if on_target >= 0 else None,
         num_reasoning=int(g(L.NUM_REASONING)),
         num_unparseable=int(g(L.NUM_UNPARSEABLE)),
         num_truncated=int(g(L.NUM_TRUNCATED)),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -66,6 +67,13 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
             per_type[t] = {"episodes": len(rs), "success_rate": sum(r.success for r in rs) / len(rs)}
     if per_type:
         out["grounding"] = per_type
+        # the action's choice of object, whether or not the grasp held (see EpisodeResult)
+        closed = [r for r in results if r.first_close_on_target is not None]
+        out["first_close"] = {
+            "episodes_closed": len(closed),
+            "on_target": sum(bool(r.first_close_on_target) for r in closed),
+            "median_target_cm": statistics.median(r.first_close_cm for r in closed) if closed else None,
+        }
     return out
 
 
@@ -98,6 +106,11 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
                     inter += f" ({s['interactions_followed']} followed)"
             g = s.get("grounding")
             gtxt = ", ".join(f"{k} {100 * v['success_rate']:.0f}%" for k, v in g.items()) if g else "-"
+            fc = s.get("first_close")
+            if fc:
+                gtxt += f"; first close nearest the target {fc['on_target']}/{s['episodes']}"
+                if fc["median_target_cm"] is not None:
+                    gtxt += f" (median {fc['median_target_cm']:.1f} cm from it)"
             lo_hi = s.get("success_ci95")
             ci = f"; 95% CI {100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f}%" if lo_hi else ""
             if s.get("false_finishes"):  # failed episodes whose reasoning said the task was done

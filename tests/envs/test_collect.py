@@ -1,11 +1,14 @@
 """onetwovla-collect: same seed -> same dataset, resumable, annotations inside."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from onetwovla.cli.collect import CollectConfig, collect, episode_variant
+from onetwovla.cli.collect import CollectConfig, collect, episode_variant, from_recipe
 from onetwovla.data.storage import DemoDataset
 from onetwovla.envs.base import OBJECT_DIM
 
@@ -72,3 +75,48 @@ def test_variants_are_drawn_per_episode_from_the_seed():
 def test_unknown_task_is_refused():
     with pytest.raises(ValueError, match="not one of"):
         collect(CollectConfig(task="Juggling", root="unused"))
+
+
+def test_a_task_recipe_gives_the_collection_its_defaults():
+    cfg = from_recipe(CollectConfig(recipe="grounding_single"))
+    assert (cfg.task, cfg.episodes, cfg.num_objects, cfg.root) == (
+        "GroundingSingle",
+        200,
+        4,  # the recipe's evaluation env has 4 object rows; the CLI's own default is 12
+        "datasets/grounding_single",
+    )
+    # what the command line set wins; env switches merge key by key
+    cfg = from_recipe(
+        CollectConfig(recipe="hotpot_regrasp", episodes=3, root="here", env={"interaction": True}),
+        given={"episodes", "root", "env"},
+    )
+    assert (cfg.task, cfg.episodes, cfg.root) == ("Hotpot", 3, "here")
+    assert cfg.env == {"food_miss_prob": 0.3, "interaction": True}
+    assert from_recipe(CollectConfig(task="Cocktail")) == CollectConfig(task="Cocktail")
+
+
+def test_a_bad_recipe_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"no task recipe .*nothere\.yaml; known: \[.*'hotpot'"):
+        from_recipe(CollectConfig(recipe="nothere"))
+    with pytest.raises(ValueError, match="recipe=hotpot collects task Hotpot.*task=Cocktail"):
+        from_recipe(CollectConfig(recipe="hotpot", task="Cocktail"), given={"task"})
+
+
+def test_the_cli_collects_a_recipes_rows(tmp_path):
+    root = tmp_path / "gs"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "onetwovla.cli.collect",
+            "recipe=grounding_single",
+            "episodes=1",
+            f"root={root}",
+        ],
+        check=True,
+        capture_output=True,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    settings = json.loads((root / "collect.json").read_text())
+    assert (settings["task"], settings["num_objects"]) == ("GroundingSingle", 4)
+    assert DemoDataset(root, cache=False).episode(0).objects.shape[1:] == (4, OBJECT_DIM)

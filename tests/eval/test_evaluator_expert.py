@@ -35,6 +35,9 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     assert summary["success_rate"] == pytest.approx(sum(direct) / len(direct))
     assert summary["success_rate"] >= 0.75
     assert not any(r.claimed_finished for r in results) and summary["false_finishes"] == 0
+    if task == "GroundingSingle":  # the first-close counters travel through the collector
+        assert summary["first_close"]["on_target"] == summary["first_close"]["episodes_closed"] == 4
+        assert all(r.first_close_cm < 3.2 for r in results)
     if kwargs.get("interaction"):  # the human asks, the robot asks back, the human answers
         assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
     elif task == "Hotpot":

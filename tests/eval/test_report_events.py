@@ -56,6 +56,8 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
         "ev.questions": 1,
         "ev.answers": 1,
         "ev.reference_type": 1,
+        "ev.close_target_mm": -1,
+        "ev.close_on_target": -1,
     }
 
 
@@ -75,6 +77,8 @@ def test_summary_metrics_and_table(tmp_path):
             reasoning_time_s=2.0,
             completion_time_s=10.0,
             reference_type="name",
+            first_close_cm=0.9,
+            first_close_on_target=True,
         ),
         _r(
             False,
@@ -86,6 +90,8 @@ def test_summary_metrics_and_table(tmp_path):
             reasoning_time_s=1.0,
             completion_time_s=10.0,
             reference_type="spatial",
+            first_close_cm=6.5,
+            first_close_on_target=False,
         ),
         _r(True, completion_time_s=6.0, reference_type="name"),
     ]
@@ -100,15 +106,41 @@ def test_summary_metrics_and_table(tmp_path):
         "name": {"episodes": 2, "success_rate": 1.0},
         "spatial": {"episodes": 1, "success_rate": 0.0},
     }
+    # the third episode never closed its gripper: it counts in no median
+    assert s["first_close"] == {"episodes_closed": 2, "on_target": 1, "median_target_cm": pytest.approx(3.7)}
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
         "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 (1 followed) | 2.0 | 12% | 8.0 "
-        "| name 100%, spatial 0% |" in table
+        "| name 100%, spatial 0%; first close nearest the target 1/3 (median 3.7 cm from it) |" in table
     )
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())
     with pytest.raises(ValueError, match="no episodes"):
         summarize([])
+
+
+def test_first_close_is_reported_for_grounding_tasks_only():
+    hotpot = summarize([_r(True), _r(False)])
+    assert "first_close" not in hotpot and "first close" not in markdown_table({"m": {"T": hotpot}})
+    never = summarize([_r(False, reference_type="name"), _r(False, reference_type="name")])
+    assert never["first_close"] == {"episodes_closed": 0, "on_target": 0, "median_target_cm": None}
+    assert "| name 0%; first close nearest the target 0/2 |" in markdown_table({"m": {"T": never}})
+
+
+def test_episode_events_keep_the_first_close_of_the_episode():
+    script = [
+        [{"type": "closed_empty"}, {"type": "first_close", "target_cm": 4.26, "on_target": False}],
+        [{"type": "grasped"}],
+    ]
+    env = EpisodeEvents(Scripted(script))
+    _, info = env.reset()
+    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (-1, -1)
+    *_, info = env.step(np.zeros(1))
+    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (43, 0)
+    *_, info = env.step(np.zeros(1))
+    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (43, 0)
+    env.reset()
+    assert (env.c["ev.close_target_mm"], env.c["ev.close_on_target"]) == (-1, -1)
 
 
 def test_false_finishes_are_failed_episodes_that_claimed_done():

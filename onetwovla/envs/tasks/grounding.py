@@ -12,6 +12,11 @@ feature and are unique in the scene; the reasoning is one sentence naming the ob
 the information the instruction did not give ("I need to pick up the black mouse, which is to
 the left back of the eggplant, ..."). Success: the target lifted 8 cm; lifting another object ends
 the episode as a failure.
+
+The first time the gripper closes in an episode (on an object or on nothing), the task emits a
+``first_close`` event: the tool point's distance to the target's grasp point and the scene object
+whose grasp point is nearest. It tells an action that went for the named object and missed the
+grasp from one that went elsewhere, which success alone does not.
 """
 
 from __future__ import annotations
@@ -143,6 +148,7 @@ class GroundingEnv(TabletopEnv):
         self.reference_type = kind
         self.instruction, text = self.refs[kind][int(rng.integers(len(self.refs[kind])))]
         self.wrong: str | None = None
+        self.first_close: dict | None = None
         self.plan = [f"Pick up the {target}."]
         alternatives = [(i, r) for t in REFERENCE_TYPES for (i, r) in self.refs[t]]
         self.mark_reasoning(
@@ -152,6 +158,8 @@ class GroundingEnv(TabletopEnv):
         )
 
     def update_task(self) -> None:
+        if self.first_close is None:
+            self._record_first_close()
         h = self.held
         if h is None or self.success or self.wrong is not None:
             return
@@ -165,6 +173,25 @@ class GroundingEnv(TabletopEnv):
             else:
                 self.wrong = h.entry.name
                 self.emit("failure", what="wrong_object", object=h.entry.name)
+
+    def _record_first_close(self) -> None:
+        """At the episode's first close (``grasped`` or ``closed_empty`` this step): how far the
+        tool point is from each scene object's grasp point (3-D, cm), as a ``first_close`` event."""
+        if not any(e["type"] in ("grasped", "closed_empty") for e in self.events):
+            return
+        tcp = self.ee_pos
+        dist = {
+            n: 100.0 * float(np.linalg.norm(self.objects[key_of(n)].grasp_point() - tcp))
+            for n in self.scene_names
+        }
+        nearest = min(dist, key=dist.__getitem__)
+        self.first_close = {
+            "target_cm": round(dist[self.target], 2),
+            "nearest": nearest,
+            "nearest_cm": round(dist[nearest], 2),
+            "on_target": nearest == self.target,
+        }
+        self.emit("first_close", **self.first_close)
 
     def _failed(self) -> bool:
         return self.wrong is not None

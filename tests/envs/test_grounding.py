@@ -1,0 +1,59 @@
+"""The grounding tasks' first-close record: which object the action went for, grasped or not."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import onetwovla.envs  # noqa: F401
+from onetwovla.envs.rollout import run_expert
+from onetwovla.envs.tasks.grounding import key_of
+from onetwovla.eval import EpisodeEvents
+
+
+def _first_closes(events):
+    return [e for e in events if e["type"] == "first_close"]
+
+
+@pytest.mark.parametrize("task", ["GroundingSingle", "GroundingOpenWorld"])
+def test_the_experts_first_close_is_on_the_target(task):
+    env = gym.make(f"onetwovla/{task}-v0", render_cameras=False)
+    demo = run_expert(env, seed=3)
+    assert demo.success
+    (fc,) = _first_closes(demo.events)  # one per episode
+    assert fc["on_target"] and fc["nearest"] == env.unwrapped.target
+    assert fc["target_cm"] == fc["nearest_cm"] < 2.2 * np.sqrt(2)  # inside the capture box
+
+
+def _drive_to(env, point, width=0.08, max_steps=60):
+    u = env.unwrapped
+    for _ in range(max_steps):
+        d = np.clip(point - u.ee_pos, -0.04, 0.04)
+        env.step(np.array([*d, 0, 0, 0, width], np.float32))
+        if np.linalg.norm(point - u.ee_pos) < 1e-3:
+            return
+    raise AssertionError(f"the tool point did not reach {point}")
+
+
+def test_a_close_beside_another_object_is_recorded_as_off_target():
+    env = EpisodeEvents(gym.make("onetwovla/GroundingSingle-v0", render_cameras=False))
+    _, info = env.reset(seed=0)
+    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (-1, -1)
+    u = env.unwrapped
+    other = next(n for n in u.scene_names if n != u.target)
+    goal = u.objects[key_of(other)].grasp_point() + np.array([0.03, 0.0, 0.0])  # 3 cm off its grasp
+    _drive_to(env, goal)
+    *_, info = env.step(np.array([0, 0, 0, 0, 0, 0, 0.0], np.float32))  # close on nothing
+    for _ in range(3):
+        *_, info = env.step(np.array([0, 0, 0, 0, 0, 0, 0.0], np.float32))
+    assert info["ev.close_on_target"] == 0
+    target_cm = 100 * np.linalg.norm(u.objects[key_of(u.target)].grasp_point() - u.ee_pos)
+    assert info["ev.close_target_mm"] == pytest.approx(10 * target_cm, abs=1.0)
+    fc = u.first_close
+    assert fc["nearest"] == other and not fc["on_target"]
+    assert fc["nearest_cm"] == pytest.approx(3.0, abs=0.3)
+    # opening and closing again, now on the target, does not rewrite the episode's first close
+    _drive_to(env, u.objects[key_of(u.target)].grasp_point())
+    for _ in range(4):
+        *_, info = env.step(np.array([0, 0, 0, 0, 0, 0, 0.0], np.float32))
+    assert u.held is not None and u.held.entry.name == u.target
+    assert info["ev.close_on_target"] == 0 and u.first_close is fc
