@@ -64,7 +64,11 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
     for t in REFERENCE_TYPES:
         rs = [r for r in results if r.reference_type == t]
         if rs:
-            per_type[t] = {"episodes": len(rs), "success_rate": sum(r.success for r in rs) / len(rs)}
+            per_type[t] = {
+                "episodes": len(rs),
+                "success_rate": sum(r.success for r in rs) / len(rs),
+                "first_close_on_target": sum(bool(r.first_close_on_target) for r in rs),
+            }
     if per_type:
         out["grounding"] = per_type
         # the action's choice of object, whether or not the grasp held (see EpisodeResult)

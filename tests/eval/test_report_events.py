@@ -103,8 +103,8 @@ def test_summary_metrics_and_table(tmp_path):
     assert s["reasoning_time_share"] == pytest.approx(3.0 / 26.0)
     assert s["completion_time_s_success"] == pytest.approx(8.0)
     assert s["grounding"] == {
-        "name": {"episodes": 2, "success_rate": 1.0},
-        "spatial": {"episodes": 1, "success_rate": 0.0},
+        "name": {"episodes": 2, "success_rate": 1.0, "first_close_on_target": 1},
+        "spatial": {"episodes": 1, "success_rate": 0.0, "first_close_on_target": 0},
     }
     # the third episode never closed its gripper: it counts in no median
     assert s["first_close"] == {"episodes_closed": 2, "on_target": 1, "median_target_cm": pytest.approx(3.7)}
