@@ -90,7 +90,8 @@ def episode_variant(
 
 def from_recipe(cfg: CollectConfig, given: set[str] = frozenset()) -> CollectConfig:
     """``cfg`` with its task recipe's env and ``collect`` block filled in where the command line
-    gave no value (``given``: the option names it set); ``cfg`` itself when it names no recipe."""
+    gave no value (``given``: the option names it set); ``cfg`` itself when it names no recipe.
+    The result names no recipe (its values are filled in), which is what :func:`collect` takes."""
     if cfg.recipe is None:
         return cfg
     import dataclasses
@@ -122,7 +123,7 @@ def from_recipe(cfg: CollectConfig, given: set[str] = frozenset()) -> CollectCon
             f"recipe={cfg.recipe} collects task {name} ({path}), the command line says task={cfg.task}: "
             "give one of them"
         )
-    out = {"task": name}
+    out = {"task": name, "recipe": None}
     if "root" not in given:
         out["root"] = f"datasets/{cfg.recipe}"
     for k, v in block.items():
@@ -194,6 +195,8 @@ def collect(cfg: CollectConfig) -> dict:
     from onetwovla.data.storage import DemoWriter, demo_features
     from onetwovla.envs.base import OBJECT_DIM, PROPRIO_DIM
 
+    if cfg.recipe is not None:
+        raise ValueError(f"recipe={cfg.recipe!r}: fill it in first, collect(from_recipe(cfg, given))")
     if cfg.task not in onetwovla.envs.TASKS:
         raise ValueError(f"task={cfg.task!r} is not one of {sorted(onetwovla.envs.TASKS)}")
     for name in ("failures", "interaction"):

@@ -93,6 +93,8 @@ def test_a_task_recipe_gives_the_collection_its_defaults():
     assert (cfg.task, cfg.episodes, cfg.root) == ("Hotpot", 3, "here")
     assert cfg.env == {"food_miss_prob": 0.3, "interaction": True}
     assert from_recipe(CollectConfig(task="Cocktail")) == CollectConfig(task="Cocktail")
+    with pytest.raises(ValueError, match=r"recipe='hotpot': fill it in first, collect\(from_recipe"):
+        collect(CollectConfig(recipe="hotpot"))  # not silently collected with the CLI's defaults
 
 
 def test_a_bad_recipe_is_refused_by_name():
