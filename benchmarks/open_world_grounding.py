@@ -25,6 +25,7 @@ from pathlib import Path
 
 import onetwovla.cli
 from onetwovla.cli._jobs import run_jobs
+from onetwovla.eval.report import first_close_text
 
 SPLITS = ("seen_robot", "seen_vl_only", "unseen")
 METHODS = ("onetwovla", "onetwovla_vl")
@@ -174,13 +175,9 @@ def main() -> None:
         cells = []
         for split in SPLITS:
             s = table[m][split]
-            fc = s.get("first_close") or {}
-            near = f"; first close nearest the target {fc.get('on_target', 0)}/{s['episodes']}"
-            if fc.get("median_target_cm") is not None:
-                near += f", median {fc['median_target_cm']:.1f} cm from it"
             cells.append(
                 f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%; "
-                f"{s['wrong_object']} wrong object{near})"
+                f"{s['wrong_object']} wrong object; {first_close_text(s)})"
             )
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     md = "\n".join(lines)

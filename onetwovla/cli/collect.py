@@ -137,12 +137,10 @@ def from_recipe(cfg: CollectConfig, given: set[str] = frozenset()) -> CollectCon
 def _given_options() -> set[str]:
     """Top-level option names set on this run's command line (``+env.x=1`` -> ``env``)."""
     from hydra.core.hydra_config import HydraConfig
+    from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    names = set()
-    for o in HydraConfig.get().overrides.task:
-        key = o.split("=", 1)[0].lstrip("+~")
-        names.add(key.split(".", 1)[0])
-    return names
+    parsed = OverridesParser.create().parse_overrides(list(HydraConfig.get().overrides.task))
+    return {o.key_or_group.split(".", 1)[0] for o in parsed}
 
 
 _ENVS: dict = {}

@@ -81,6 +81,15 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
     return out
 
 
+def first_close_text(summary: Mapping) -> str:
+    """ "first close nearest the target k/N (median x cm from it)" for a grounding task's summary."""
+    fc = summary["first_close"]
+    text = f"first close nearest the target {fc['on_target']}/{summary['episodes']}"
+    if fc["median_target_cm"] is not None:
+        text += f" (median {fc['median_target_cm']:.1f} cm from it)"
+    return text
+
+
 def _fmt(v, pct=True) -> str:
     if v is None:
         return "-"
@@ -110,11 +119,8 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
                     inter += f" ({s['interactions_followed']} followed)"
             g = s.get("grounding")
             gtxt = ", ".join(f"{k} {100 * v['success_rate']:.0f}%" for k, v in g.items()) if g else "-"
-            fc = s.get("first_close")
-            if fc:
-                gtxt += f"; first close nearest the target {fc['on_target']}/{s['episodes']}"
-                if fc["median_target_cm"] is not None:
-                    gtxt += f" (median {fc['median_target_cm']:.1f} cm from it)"
+            if "first_close" in s:
+                gtxt += "; " + first_close_text(s)
             lo_hi = s.get("success_ci95")
             ci = f"; 95% CI {100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f}%" if lo_hi else ""
             if s.get("false_finishes"):  # failed episodes whose reasoning said the task was done
