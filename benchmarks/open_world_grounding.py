@@ -177,7 +177,7 @@ def main() -> None:
             s = table[m][split]
             cells.append(
                 f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%; "
-                f"{s['wrong_object']} wrong object; {first_close_text(s)})"
+                f"{s['wrong_object']} wrong object; {first_close_text(s, detail=True)})"
             )
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     md = "\n".join(lines)

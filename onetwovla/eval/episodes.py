@@ -16,6 +16,10 @@
                            the episode's first close, in mm (-1: no close yet, or no such task)
 ``ev.close_on_target``     grounding: 1 when that first close was nearest the target among the
                            scene's objects, 0 when nearest another one (-1: no close)
+``ev.close_step``          grounding: the control step of that first close (-1: no close)
+``ev.close_xy_mm``         grounding: its horizontal distance to the target's grasp point, mm
+``ev.close_above_mm``      grounding: its height above the target's grasp point, mm (signed;
+                           read it only where ``ev.close_step`` is set)
 =========================  ====================================================================
 
 An interaction counts as handled when the episode then succeeds (the human's request changes
@@ -42,7 +46,12 @@ COUNTERS = (
     "ev.reference_type",
     "ev.close_target_mm",
     "ev.close_on_target",
+    "ev.close_step",
+    "ev.close_xy_mm",
+    "ev.close_above_mm",
 )
+NO_CLOSE = ("ev.close_target_mm", "ev.close_on_target", "ev.close_step", "ev.close_xy_mm")
+"""Counters that read -1 until the episode's first close."""
 
 
 class EpisodeEvents(gym.Wrapper):
@@ -51,7 +60,7 @@ class EpisodeEvents(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.c = {k: 0 for k in COUNTERS}
-        self.c["ev.close_target_mm"] = self.c["ev.close_on_target"] = -1
+        self.c.update(dict.fromkeys(NO_CLOSE, -1))
         self.pending_failures = 0
         ref = info.get("reference_type")
         if ref is None:
@@ -87,6 +96,9 @@ class EpisodeEvents(gym.Wrapper):
             elif kind == "first_close":
                 self.c["ev.close_target_mm"] = round(10.0 * float(ev["target_cm"]))
                 self.c["ev.close_on_target"] = int(bool(ev["on_target"]))
+                self.c["ev.close_step"] = int(ev.get("frame", -1))
+                self.c["ev.close_xy_mm"] = round(10.0 * float(ev.get("target_xy_cm", -0.1)))
+                self.c["ev.close_above_mm"] = round(10.0 * float(ev.get("above_target_cm", 0.0)))
 
     def _info(self, info: dict) -> dict:
         out = dict(info)
@@ -121,6 +133,13 @@ class EpisodeResult:
     first_close_on_target: bool | None = None
     """Grounding tasks: that first close was nearer the target than any other scene object (the
     action's choice of object, grasped or not); None: it never closed."""
+    first_close_step: int | None = None
+    """Grounding tasks: the control step of that first close (None: it never closed, or the env
+    does not report it)."""
+    first_close_xy_cm: float | None = None
+    """Grounding tasks: the first close's horizontal distance to the target's grasp point."""
+    first_close_above_cm: float | None = None
+    """Grounding tasks: the first close's height above the target's grasp point (negative: below)."""
     num_reasoning: int = 0
     num_unparseable: int = 0
     num_truncated: int = 0

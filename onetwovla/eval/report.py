@@ -76,18 +76,36 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         out["first_close"] = {
             "episodes_closed": len(closed),
             "on_target": sum(bool(r.first_close_on_target) for r in closed),
-            "median_target_cm": statistics.median(r.first_close_cm for r in closed) if closed else None,
+            "median_target_cm": _median(r.first_close_cm for r in closed),
+            # where that distance lies (across, and above the grasp point) and when the close came
+            "median_target_xy_cm": _median(r.first_close_xy_cm for r in closed),
+            "median_above_target_cm": _median(r.first_close_above_cm for r in closed),
+            "median_step": _median(r.first_close_step for r in closed),
         }
     return out
 
 
-def first_close_text(summary: Mapping) -> str:
-    """ "first close nearest the target k/N (median x cm from it)" for a grounding task's summary."""
+def _median(values) -> float | None:
+    """The median of the values that are not None (None if there are none)."""
+    vs = [v for v in values if v is not None]
+    return statistics.median(vs) if vs else None
+
+
+def first_close_text(summary: Mapping, detail: bool = False) -> str:
+    """ "first close nearest the target k/N (median x cm from it)" for a grounding task's summary;
+    ``detail`` adds where that distance lies and when: "(median x cm from it: a across, b above;
+    step s)"."""
     fc = summary["first_close"]
     text = f"first close nearest the target {fc['on_target']}/{summary['episodes']}"
-    if fc["median_target_cm"] is not None:
-        text += f" (median {fc['median_target_cm']:.1f} cm from it)"
-    return text
+    if fc["median_target_cm"] is None:
+        return text
+    text += f" (median {fc['median_target_cm']:.1f} cm from it"
+    xy, above, step = (fc.get(k) for k in ("median_target_xy_cm", "median_above_target_cm", "median_step"))
+    if detail and xy is not None and above is not None:
+        text += f": {xy:.1f} across, {above:.1f} above"
+    if detail and step is not None:
+        text += f"; step {step:g}"
+    return text + ")"
 
 
 def _fmt(v, pct=True) -> str:

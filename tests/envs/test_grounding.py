@@ -22,6 +22,9 @@ def test_the_experts_first_close_is_on_the_target(task):
     (fc,) = _first_closes(demo.events)  # one per episode
     assert fc["on_target"] and fc["nearest"] == env.unwrapped.target
     assert fc["target_cm"] == fc["nearest_cm"] < 2.2 * np.sqrt(2)  # inside the capture box
+    assert fc["target_xy_cm"] < 2.2 and abs(fc["above_target_cm"]) < 2.2
+    assert fc["target_cm"] == pytest.approx(np.hypot(fc["target_xy_cm"], fc["above_target_cm"]), abs=0.02)
+    assert 0 < fc["frame"] <= demo.num_frames
 
 
 def _drive_to(env, point, width=0.08, max_steps=60):
@@ -51,6 +54,12 @@ def test_a_close_beside_another_object_is_recorded_as_off_target():
     fc = u.first_close
     assert fc["nearest"] == other and not fc["on_target"]
     assert fc["nearest_cm"] == pytest.approx(3.0, abs=0.3)
+    # the split of the distance to the target, and the step: what the wrapper reports
+    d = u.objects[key_of(u.target)].grasp_point() - u.ee_pos
+    assert fc["target_xy_cm"] == pytest.approx(100 * np.hypot(d[0], d[1]), abs=0.1)
+    assert fc["above_target_cm"] == pytest.approx(-100 * d[2], abs=0.1)
+    assert info["ev.close_step"] == fc["frame"] and 0 < fc["frame"] <= u.frame
+    assert info["ev.close_xy_mm"] == round(10 * fc["target_xy_cm"])
     # opening and closing again, now on the target, does not rewrite the episode's first close
     _drive_to(env, u.objects[key_of(u.target)].grasp_point())
     for _ in range(4):

@@ -38,6 +38,8 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     if task == "GroundingSingle":  # the first-close counters travel through the collector
         assert summary["first_close"]["on_target"] == summary["first_close"]["episodes_closed"] == 4
         assert all(r.first_close_cm < 3.2 for r in results)
+        assert all(0 < r.first_close_step < r.steps and r.first_close_xy_cm < 2.2 for r in results)
+        assert all(abs(r.first_close_above_cm) < 2.2 for r in results)
     if kwargs.get("interaction"):  # the human asks, the robot asks back, the human answers
         assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
     elif task == "Hotpot":

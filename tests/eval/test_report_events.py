@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from onetwovla.eval import EpisodeEvents, EpisodeResult, markdown_table, summarize, write_report
+from onetwovla.eval.report import first_close_text
 from onetwovla.eval.video import annotate, write_mp4
 
 
@@ -58,6 +59,9 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
         "ev.reference_type": 1,
         "ev.close_target_mm": -1,
         "ev.close_on_target": -1,
+        "ev.close_step": -1,
+        "ev.close_xy_mm": -1,
+        "ev.close_above_mm": 0,
     }
 
 
@@ -79,6 +83,9 @@ def test_summary_metrics_and_table(tmp_path):
             reference_type="name",
             first_close_cm=0.9,
             first_close_on_target=True,
+            first_close_step=20,
+            first_close_xy_cm=0.5,
+            first_close_above_cm=0.7,
         ),
         _r(
             False,
@@ -92,6 +99,9 @@ def test_summary_metrics_and_table(tmp_path):
             reference_type="spatial",
             first_close_cm=6.5,
             first_close_on_target=False,
+            first_close_step=31,
+            first_close_xy_cm=6.1,
+            first_close_above_cm=-2.3,
         ),
         _r(True, completion_time_s=6.0, reference_type="name"),
     ]
@@ -107,11 +117,21 @@ def test_summary_metrics_and_table(tmp_path):
         "spatial": {"episodes": 1, "success_rate": 0.0, "first_close_on_target": 0},
     }
     # the third episode never closed its gripper: it counts in no median
-    assert s["first_close"] == {"episodes_closed": 2, "on_target": 1, "median_target_cm": pytest.approx(3.7)}
+    assert s["first_close"] == {
+        "episodes_closed": 2,
+        "on_target": 1,
+        "median_target_cm": pytest.approx(3.7),
+        "median_target_xy_cm": pytest.approx(3.3),
+        "median_above_target_cm": pytest.approx(-0.8),
+        "median_step": pytest.approx(25.5),
+    }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
         "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 (1 followed) | 2.0 | 12% | 8.0 "
         "| name 100%, spatial 0%; first close nearest the target 1/3 (median 3.7 cm from it) |" in table
+    )
+    assert first_close_text(s, detail=True) == (
+        "first close nearest the target 1/3 (median 3.7 cm from it: 3.3 across, -0.8 above; step 25.5)"
     )
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())
@@ -123,24 +143,46 @@ def test_first_close_is_reported_for_grounding_tasks_only():
     hotpot = summarize([_r(True), _r(False)])
     assert "first_close" not in hotpot and "first close" not in markdown_table({"m": {"T": hotpot}})
     never = summarize([_r(False, reference_type="name"), _r(False, reference_type="name")])
-    assert never["first_close"] == {"episodes_closed": 0, "on_target": 0, "median_target_cm": None}
+    assert never["first_close"] == {
+        "episodes_closed": 0,
+        "on_target": 0,
+        "median_target_cm": None,
+        "median_target_xy_cm": None,
+        "median_above_target_cm": None,
+        "median_step": None,
+    }
+    # an env that reports the distance only (no step, no split): the medians it lacks stay None
+    older = summarize([_r(False, reference_type="name", first_close_cm=2.0, first_close_on_target=True)])
+    assert older["first_close"]["median_target_cm"] == 2.0 and older["first_close"]["median_step"] is None
     assert "| name 0%; first close nearest the target 0/2 |" in markdown_table({"m": {"T": never}})
 
 
 def test_episode_events_keep_the_first_close_of_the_episode():
     script = [
-        [{"type": "closed_empty"}, {"type": "first_close", "target_cm": 4.26, "on_target": False}],
+        [
+            {"type": "closed_empty"},
+            {
+                "type": "first_close",
+                "frame": 1,
+                "target_cm": 4.26,
+                "target_xy_cm": 4.1,
+                "above_target_cm": -1.16,
+                "on_target": False,
+            },
+        ],
         [{"type": "grasped"}],
     ]
+    keys = ("ev.close_target_mm", "ev.close_on_target", "ev.close_step", "ev.close_xy_mm")
+    keys += ("ev.close_above_mm",)
     env = EpisodeEvents(Scripted(script))
     _, info = env.reset()
-    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (-1, -1)
+    assert tuple(info[k] for k in keys) == (-1, -1, -1, -1, 0)
     *_, info = env.step(np.zeros(1))
-    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (43, 0)
+    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12)
     *_, info = env.step(np.zeros(1))
-    assert (info["ev.close_target_mm"], info["ev.close_on_target"]) == (43, 0)
+    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12)
     env.reset()
-    assert (env.c["ev.close_target_mm"], env.c["ev.close_on_target"]) == (-1, -1)
+    assert tuple(env.c[k] for k in keys) == (-1, -1, -1, -1, 0)
 
 
 def test_false_finishes_are_failed_episodes_that_claimed_done():

@@ -14,9 +14,10 @@ the left back of the eggplant, ..."). Success: the target lifted 8 cm; lifting a
 the episode as a failure.
 
 The first time the gripper closes in an episode (on an object or on nothing), the task emits a
-``first_close`` event: the tool point's distance to the target's grasp point and the scene object
-whose grasp point is nearest. It tells an action that went for the named object and missed the
-grasp from one that went elsewhere, which success alone does not.
+``first_close`` event: the frame, the tool point's distance to the target's grasp point (3-D, and
+split into across and above) and the scene object whose grasp point is nearest. It tells an
+action that went for the named object and missed the grasp from one that went elsewhere, which
+success alone does not, and a close beside the object from one above it.
 """
 
 from __future__ import annotations
@@ -176,7 +177,9 @@ class GroundingEnv(TabletopEnv):
 
     def _record_first_close(self) -> None:
         """At the episode's first close (``grasped`` or ``closed_empty`` this step): how far the
-        tool point is from each scene object's grasp point (3-D, cm), as a ``first_close`` event."""
+        tool point is from each scene object's grasp point (3-D, cm), and from the target's
+        horizontally and in height (positive: above it), with the frame, as a ``first_close``
+        event."""
         if not any(e["type"] in ("grasped", "closed_empty") for e in self.events):
             return
         tcp = self.ee_pos
@@ -185,8 +188,12 @@ class GroundingEnv(TabletopEnv):
             for n in self.scene_names
         }
         nearest = min(dist, key=dist.__getitem__)
+        to_target = self.objects[key_of(self.target)].grasp_point() - tcp
         self.first_close = {
+            "frame": int(self.frame),
             "target_cm": round(dist[self.target], 2),
+            "target_xy_cm": round(100.0 * float(np.hypot(to_target[0], to_target[1])), 2),
+            "above_target_cm": round(-100.0 * float(to_target[2]), 2),
             "nearest": nearest,
             "nearest_cm": round(dist[nearest], 2),
             "on_target": nearest == self.target,
