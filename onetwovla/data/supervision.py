@@ -110,7 +110,7 @@ class SupervisionConfig:
     (drawn from the interval's start to now, as the authors draw the reference image), so it is
     cut short wherever that frame falls, as the deployed policy restarts its history at a
     reasoning step. ``False``: the full history, cut only by ``drop_state_history`` (the
-    authors' rule). On Hotpot neither was better beyond the spread of training seeds (README)."""
+    authors' rule). On Hotpot neither was better beyond the spread of training seeds (docs/results.md)."""
     freeze_final: bool = True
     """Freeze the action chunk in the final interval so that the robot learns to stop."""
     reasoning_dropout: float = 0.0

@@ -142,7 +142,7 @@ class OneTwoVLAConfig:
     the wrist view shows the gripper; object rows hold no gripper, and without this token the
     decision head cannot see that a grasp closed on nothing. Off by default (pi0's layout, and
     pi0 checkpoints have no such token): in closed loop on Hotpot it did not raise success and it
-    lets the decision read a missed strainer grasp as a finished task (see the README)."""
+    lets the decision read a missed strainer grasp as a finished task (docs/results.md)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     reference_blank_columns: tuple[int, ...] = ()

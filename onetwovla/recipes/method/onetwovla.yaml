@@ -3,17 +3,17 @@ name: onetwovla
 prefix_mode: reasoning                     # prefix = instruction + interaction + reasoning R in force
 # +model.overrides.state_token=true puts s_t in the prefix too: the decision then sees a grasp that
 # closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
-# help and it reads a missed strainer grasp as the end of the task (README, "Results so far").
+# help and it reads a missed strainer grasp as the end of the task (docs/results.md).
 # "+model.overrides.reference_blank_columns=[held,grasp_dx,grasp_dy,grasp_dz]" leaves the columns
 # measured from the gripper out of the reference rows, and
 # +sample.supervision.history_floor_at_reference=false trains on the full proprio history (the
-# authors' rule); neither helped beyond the spread of training seeds on Hotpot (README).
+# authors' rule); neither helped beyond the spread of training seeds on Hotpot (docs/results.md).
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 # No [BOR] from the outdated R in acting intervals (the appendix's optional rule (e); the authors
 # apply it where their cot.json has an outdated_content, our annotation gives every acting interval
 # one). Where a later state looks like an earlier one it labels the same (observation, R) [BOR]
 # and [BOA]: on cocktail_two OneTwoVLA scored 0/20 with it, 7/40 without (two training seeds); on
-# Hotpot 81/120 without it against 61/120 with it over two training seeds (README).
+# Hotpot 81/120 without it against 61/120 with it over two training seeds (docs/results.md).
 # +sample.supervision.use_outdated=true restores it.
 supervision: {use_outdated: false}
 policy:                                    # onetwovla.policy.PolicyConfig
@@ -25,6 +25,6 @@ policy:                                    # onetwovla.policy.PolicyConfig
   hold_for_latency: false                  # true: stand still for the modelled reasoning latency
 # noise_scale 0: each chunk is the flow integrated from zero noise (as ACT decodes with a zero
 # latent); 1.0 samples the learned distribution, as pi0 does. On Hotpot 0 left fewer missed grasps
-# for both methods (README, "Results so far").
+# for both methods (docs/results.md).
 backend: {max_reasoning_tokens: 160, temperature: 0.0, noise_scale: 0.0}
 timing: sequential                         # the robot stands still while it reasons
