@@ -10,6 +10,7 @@ so sequence lengths are the main job's. All variants train identical copies of t
 same batches, round-robin, so the ratio is paired per round.
 
     MUJOCO_GL=egl python benchmarks/train_step.py [--method onetwovla|flat] [--batch-size 16] [--dataset DIR]
+        [--without-reference]
 """
 
 from __future__ import annotations
@@ -68,6 +69,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batches", type=int, default=24, help="distinct batches, cycled")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--dataset", default=None, help="a collected dataset (default: 20 Hotpot episodes)")
+    p.add_argument(
+        "--without-reference",
+        action="store_true",
+        help="also time the trainer's step on a model without the reference frame (the baselines' layout)",
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -100,8 +106,14 @@ def main(argv: list[str] | None = None) -> None:
             copy.deepcopy(base), batches, fused=True, split=True
         ),
     }
+    no_ref = "the trainer's step without the reference frame (use_reference=False)"
+    if args.without_reference:
+        torch.manual_seed(0)
+        bare = OneTwoVLA(model_config("tiny", tok, sampler, scfg, {"use_reference": False}))
+        bare.set_normalization(sampler.stats())
+        fns[no_ref] = step_fn(bare, batches, fused=True, split=True)
     times = time_rounds(fns, args.repeats, warmup=3)
-    old, joint, new = times.values()
+    old, joint, new = list(times.values())[:3]
     n_text = sum(int(b[keys.REASONING_MASK][:, 1:].any(-1).sum()) for b in batches)
     suffix = sum(b[keys.SUFFIX_TOKENS].shape[1] for b in batches) / len(batches)
     lines = header_lines(f"training step, tiny {args.method}, batch {args.batch_size}, {args.dataset}")
@@ -116,6 +128,9 @@ def main(argv: list[str] | None = None) -> None:
     total = f"{sum(new) / sum(joint):.2f}x"
     rows.append(["ratio of total time over all rounds, two passes / one joint pass", total])
     rows.append(["ratio trainer / per-tensor, one joint pass", fmt_ratio(new, old)])
+    if args.without_reference:
+        ratio = fmt_ratio(times[no_ref], new)
+        rows.append(["ratio without / with the reference frame (the trainer's step)", ratio])
     lines += ["", *md_table(["variant", "ms per step, median (IQR)"], rows)]
     print("\n".join(lines))
     if tmp is not None:

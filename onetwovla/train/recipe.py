@@ -253,8 +253,8 @@ def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
 
 def model_overrides(cfg: Mapping) -> dict:
     """``OneTwoVLAConfig`` overrides of a recipe: the method file's ``model_overrides`` (the
-    baselines keep pi0's layout: ``state_token: false``), then ``model.overrides`` (the command
-    line's ``+model.overrides.<field>=``): later wins."""
+    baselines keep pi0's layout: ``state_token: false, use_reference: false``), then
+    ``model.overrides`` (the command line's ``+model.overrides.<field>=``): later wins."""
     return {
         **dict(cfg.get("method", {}).get("model_overrides") or {}),
         **dict(cfg.get("model", {}).get("overrides") or {}),

@@ -98,14 +98,15 @@ def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, 
 
 
 @pytest.mark.slow
-def test_baselines_keep_pi0s_layout_without_the_state_token():
+def test_baselines_keep_pi0s_layout_without_state_token_or_reference_frame():
     from onetwovla.train.recipe import model_overrides
 
-    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: no token
+    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: no token, references
     for method in ("flat", "dual_system"):
-        assert model_overrides(compose([f"method={method}"])) == {"state_token": False}
+        pi0 = {"state_token": False, "use_reference": False}
+        assert model_overrides(compose([f"method={method}"])) == pi0
         on = compose([f"method={method}", "+model.overrides.state_token=true"])
-        assert model_overrides(on) == {"state_token": True}  # the command line wins
+        assert model_overrides(on) == {"state_token": True, "use_reference": False}  # the command line wins
 
 
 def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
@@ -127,6 +128,7 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
             assert results[0].num_reasoning == 0 and said == []
         saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
         assert saved["state_token"] is False  # pi0's layout in every method unless overridden
+        assert saved["use_reference"] is (method == "onetwovla")  # the baselines have no reference frame
         meta = json.loads((res.checkpoint / "model" / "policy.json").read_text())
         rules = meta["sample"]["supervision"]  # the checkpoint records the rules that trained it
         assert rules["prefix_mode"] == meta["prefix_mode"]

@@ -5,7 +5,8 @@
 name: dual_system
 prefix_mode: next_step
 reasoner_run: ${root}/${task.id}/onetwovla
-model_overrides: {state_token: false}   # System One is pi0 with a command: the proprio reaches its action expert only
+# System One is pi0 with a command: the proprio reaches its action expert only, no reference frame
+model_overrides: {state_token: false, use_reference: false}
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:
   method: dual_system

@@ -2,7 +2,9 @@
 # utterances), no decision token, no reasoning; always acts.
 name: flat
 prefix_mode: instruction
-model_overrides: {state_token: false}   # pi0's layout, whatever the model default: the proprio reaches the action expert only
+# pi0's layout, whatever the model default: the proprio reaches the action expert only, and no
+# reference frame (pi0 has none; flat's would repeat the current frame)
+model_overrides: {state_token: false, use_reference: false}
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
 policy:
   method: flat
