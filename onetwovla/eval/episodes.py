@@ -19,7 +19,7 @@
 ``ev.close_step``          grounding: the control step of that first close (-1: no close)
 ``ev.close_xy_mm``         grounding: its horizontal distance to the target's grasp point, mm
 ``ev.close_above_mm``      grounding: its height above the target's grasp point, mm (signed;
-                           read it only where ``ev.close_step`` is set)
+                           read it only where the others are set)
 =========================  ====================================================================
 
 An interaction counts as handled when the episode then succeeds (the human's request changes
@@ -96,9 +96,9 @@ class EpisodeEvents(gym.Wrapper):
             elif kind == "first_close":
                 self.c["ev.close_target_mm"] = round(10.0 * float(ev["target_cm"]))
                 self.c["ev.close_on_target"] = int(bool(ev["on_target"]))
-                self.c["ev.close_step"] = int(ev.get("frame", -1))
-                self.c["ev.close_xy_mm"] = round(10.0 * float(ev.get("target_xy_cm", -0.1)))
-                self.c["ev.close_above_mm"] = round(10.0 * float(ev.get("above_target_cm", 0.0)))
+                self.c["ev.close_step"] = int(ev["frame"])
+                self.c["ev.close_xy_mm"] = round(10.0 * float(ev["target_xy_cm"]))
+                self.c["ev.close_above_mm"] = round(10.0 * float(ev["above_target_cm"]))
 
     def _info(self, info: dict) -> dict:
         out = dict(info)
@@ -134,8 +134,7 @@ class EpisodeResult:
     """Grounding tasks: that first close was nearer the target than any other scene object (the
     action's choice of object, grasped or not); None: it never closed."""
     first_close_step: int | None = None
-    """Grounding tasks: the control step of that first close (None: it never closed, or the env
-    does not report it)."""
+    """Grounding tasks: the control step of that first close (None: it never closed)."""
     first_close_xy_cm: float | None = None
     """Grounding tasks: the first close's horizontal distance to the target's grasp point."""
     first_close_above_cm: float | None = None

@@ -237,9 +237,8 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         completion = run_time
     success = bool(g("ev.success")) or bool(g("success"))
     interactions = int(g("ev.interactions"))
-    close_mm, on_target = int(g("ev.close_target_mm")), int(g("ev.close_on_target"))
-    close_step, close_xy = int(g("ev.close_step")), int(g("ev.close_xy_mm"))
-    closed = close_step >= 0
+    close_mm = int(g("ev.close_target_mm"))
+    closed = close_mm >= 0  # the first-close counters are set together (EpisodeEvents)
     return EpisodeResult(
         task=cfg.task,
         seed=int(g("episode_seed")),
@@ -254,10 +253,10 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         questions=int(g("ev.questions")),
         answers=int(g("ev.answers")),
         reference_type=REFERENCE_TYPES[ref] if ref >= 0 else None,
-        first_close_cm=close_mm / 10.0 if close_mm >= 0 else None,
-        first_close_on_target=bool(on_target) if on_target >= 0 else None,
-        first_close_step=close_step if closed else None,
-        first_close_xy_cm=close_xy / 10.0 if closed and close_xy >= 0 else None,
+        first_close_cm=close_mm / 10.0 if closed else None,
+        first_close_on_target=bool(g("ev.close_on_target")) if closed else None,
+        first_close_step=int(g("ev.close_step")) if closed else None,
+        first_close_xy_cm=int(g("ev.close_xy_mm")) / 10.0 if closed else None,
         first_close_above_cm=int(g("ev.close_above_mm")) / 10.0 if closed else None,
         num_reasoning=int(g(L.NUM_REASONING)),
         num_unparseable=int(g(L.NUM_UNPARSEABLE)),
