@@ -49,9 +49,19 @@ COUNTERS = (
     "ev.close_step",
     "ev.close_xy_mm",
     "ev.close_above_mm",
+    "ev.close_toward",
+    "ev.close_toward_chance_pm",
 )
-NO_CLOSE = ("ev.close_target_mm", "ev.close_on_target", "ev.close_step", "ev.close_xy_mm")
-"""Counters that read -1 until the episode's first close."""
+NO_CLOSE = (
+    "ev.close_target_mm",
+    "ev.close_on_target",
+    "ev.close_step",
+    "ev.close_xy_mm",
+    "ev.close_toward",
+    "ev.close_toward_chance_pm",
+)
+"""Counters that read -1 until the episode's first close (the last two stay -1 after a close
+within ``MISS_XY_CM`` across of the target, which has no direction)."""
 
 
 class EpisodeEvents(gym.Wrapper):
@@ -99,6 +109,9 @@ class EpisodeEvents(gym.Wrapper):
                 self.c["ev.close_step"] = int(ev["frame"])
                 self.c["ev.close_xy_mm"] = round(10.0 * float(ev["target_xy_cm"]))
                 self.c["ev.close_above_mm"] = round(10.0 * float(ev["above_target_cm"]))
+                if ev.get("toward") is not None:  # a miss across: does it point at another object
+                    self.c["ev.close_toward"] = int(bool(ev["toward"]))
+                    self.c["ev.close_toward_chance_pm"] = round(1000.0 * float(ev["toward_chance"]))
 
     def _info(self, info: dict) -> dict:
         out = dict(info)
@@ -139,6 +152,13 @@ class EpisodeResult:
     """Grounding tasks: the first close's horizontal distance to the target's grasp point."""
     first_close_above_cm: float | None = None
     """Grounding tasks: the first close's height above the target's grasp point (negative: below)."""
+    first_close_toward: bool | None = None
+    """Grounding tasks: the first close missed the target by more than ``MISS_XY_CM`` across, in the
+    direction of another scene object (``onetwovla.envs.tasks.grounding.miss_direction``); None:
+    no close, or one within ``MISS_XY_CM`` across."""
+    first_close_toward_chance: float | None = None
+    """The share of directions that point at another scene object in that episode's layout: what
+    ``first_close_toward`` would be on average for a miss in a random direction."""
     num_reasoning: int = 0
     num_unparseable: int = 0
     num_truncated: int = 0

@@ -239,6 +239,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
     interactions = int(g("ev.interactions"))
     close_mm = int(g("ev.close_target_mm"))
     closed = close_mm >= 0  # the first-close counters are set together (EpisodeEvents)
+    toward = int(g("ev.close_toward"))  # -1: no close, or a close without a direction across
     return EpisodeResult(
         task=cfg.task,
         seed=int(g("episode_seed")),
@@ -258,6 +259,8 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         first_close_step=int(g("ev.close_step")) if closed else None,
         first_close_xy_cm=int(g("ev.close_xy_mm")) / 10.0 if closed else None,
         first_close_above_cm=int(g("ev.close_above_mm")) / 10.0 if closed else None,
+        first_close_toward=bool(toward) if toward >= 0 else None,
+        first_close_toward_chance=int(g("ev.close_toward_chance_pm")) / 1000.0 if toward >= 0 else None,
         num_reasoning=int(g(L.NUM_REASONING)),
         num_unparseable=int(g(L.NUM_UNPARSEABLE)),
         num_truncated=int(g(L.NUM_TRUNCATED)),

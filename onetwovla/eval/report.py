@@ -82,6 +82,14 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
             "median_above_target_cm": _median(r.first_close_above_cm for r in closed),
             "median_step": _median(r.first_close_step for r in closed),
         }
+        # misses across: how many point at another scene object, against the count expected of
+        # misses in random directions (each episode's share of directions that would count)
+        missed = [r for r in closed if r.first_close_toward is not None]
+        out["first_close"].update(
+            misses_across=len(missed),
+            toward_other=sum(bool(r.first_close_toward) for r in missed),
+            toward_other_chance=round(sum(r.first_close_toward_chance for r in missed), 1),
+        )
     return out
 
 
@@ -93,8 +101,9 @@ def _median(values) -> float | None:
 
 def first_close_text(summary: Mapping, detail: bool = False) -> str:
     """ "first close nearest the target k/N (median x cm from it)" for a grounding task's summary;
-    ``detail`` adds where that distance lies and when: "(median x cm from it: a across, b above;
-    step s)"."""
+    ``detail`` adds where that distance lies and when, and where the misses across point:
+    "(median x cm from it: a across, b above; step s); m of M misses across toward another object
+    (c by chance)"."""
     fc = summary["first_close"]
     text = f"first close nearest the target {fc['on_target']}/{summary['episodes']}"
     if fc["median_target_cm"] is None:
@@ -105,7 +114,13 @@ def first_close_text(summary: Mapping, detail: bool = False) -> str:
         text += f": {xy:.1f} across, {above:.1f} above"
     if detail and step is not None:
         text += f"; step {step:g}"
-    return text + ")"
+    text += ")"
+    if detail and fc.get("misses_across"):
+        text += (
+            f"; {fc['toward_other']} of {fc['misses_across']} misses across toward another object "
+            f"({fc['toward_other_chance']:.1f} by chance)"
+        )
+    return text
 
 
 def _fmt(v, pct=True) -> str:

@@ -40,6 +40,12 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
         assert all(r.first_close_cm < 3.2 for r in results)
         assert all(0 < r.first_close_step < r.steps and r.first_close_xy_cm < 2.2 for r in results)
         assert all(abs(r.first_close_above_cm) < 2.2 for r in results)
+        # a direction only for a close more than MISS_XY_CM (1 cm) across
+        for r in results:
+            if r.first_close_toward is None:
+                assert r.first_close_xy_cm <= 1.0 and r.first_close_toward_chance is None
+            else:
+                assert r.first_close_xy_cm >= 1.0 and 0 < r.first_close_toward_chance < 1
     if kwargs.get("interaction"):  # the human asks, the robot asks back, the human answers
         assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
     elif task == "Hotpot":

@@ -62,6 +62,8 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
         "ev.close_step": -1,
         "ev.close_xy_mm": -1,
         "ev.close_above_mm": 0,
+        "ev.close_toward": -1,
+        "ev.close_toward_chance_pm": -1,
     }
 
 
@@ -102,6 +104,8 @@ def test_summary_metrics_and_table(tmp_path):
             first_close_step=31,
             first_close_xy_cm=6.1,
             first_close_above_cm=-2.3,
+            first_close_toward=True,
+            first_close_toward_chance=0.42,
         ),
         _r(True, completion_time_s=6.0, reference_type="name"),
     ]
@@ -124,6 +128,10 @@ def test_summary_metrics_and_table(tmp_path):
         "median_target_xy_cm": pytest.approx(3.3),
         "median_above_target_cm": pytest.approx(-0.8),
         "median_step": pytest.approx(25.5),
+        # only the second close missed across (the first, 0.5 cm across, has no direction)
+        "misses_across": 1,
+        "toward_other": 1,
+        "toward_other_chance": pytest.approx(0.4),
     }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
@@ -131,8 +139,23 @@ def test_summary_metrics_and_table(tmp_path):
         "| name 100%, spatial 0%; first close nearest the target 1/3 (median 3.7 cm from it) |" in table
     )
     assert first_close_text(s, detail=True) == (
-        "first close nearest the target 1/3 (median 3.7 cm from it: 3.3 across, -0.8 above; step 25.5)"
+        "first close nearest the target 1/3 (median 3.7 cm from it: 3.3 across, -0.8 above; step 25.5); "
+        "1 of 1 misses across toward another object (0.4 by chance)"
     )
+    # the chance is summed over the misses across: what misses in random directions would score
+    more = [
+        _r(
+            False,
+            reference_type="name",
+            first_close_cm=3.0,
+            first_close_on_target=True,
+            first_close_toward=t,
+            first_close_toward_chance=c,
+        )
+        for t, c in ((True, 0.3), (False, 0.25))
+    ]
+    fc = summarize(rs + more)["first_close"]
+    assert (fc["misses_across"], fc["toward_other"], fc["toward_other_chance"]) == (3, 2, pytest.approx(1.0))
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())
     with pytest.raises(ValueError, match="no episodes"):
@@ -150,6 +173,9 @@ def test_first_close_is_reported_for_grounding_tasks_only():
         "median_target_xy_cm": None,
         "median_above_target_cm": None,
         "median_step": None,
+        "misses_across": 0,
+        "toward_other": 0,
+        "toward_other_chance": 0,
     }
     # an env that reports the distance only (no step, no split): the medians it lacks stay None
     older = summarize([_r(False, reference_type="name", first_close_cm=2.0, first_close_on_target=True)])
@@ -168,21 +194,32 @@ def test_episode_events_keep_the_first_close_of_the_episode():
                 "target_xy_cm": 4.1,
                 "above_target_cm": -1.16,
                 "on_target": False,
+                "toward": "eggplant",
+                "toward_chance": 0.3814,
             },
         ],
         [{"type": "grasped"}],
     ]
     keys = ("ev.close_target_mm", "ev.close_on_target", "ev.close_step", "ev.close_xy_mm")
-    keys += ("ev.close_above_mm",)
+    keys += ("ev.close_above_mm", "ev.close_toward", "ev.close_toward_chance_pm")
     env = EpisodeEvents(Scripted(script))
     _, info = env.reset()
-    assert tuple(info[k] for k in keys) == (-1, -1, -1, -1, 0)
+    assert tuple(info[k] for k in keys) == (-1, -1, -1, -1, 0, -1, -1)
     *_, info = env.step(np.zeros(1))
-    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12)
+    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12, 1, 381)
     *_, info = env.step(np.zeros(1))
-    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12)
+    assert tuple(info[k] for k in keys) == (43, 0, 1, 41, -12, 1, 381)
     env.reset()
-    assert tuple(env.c[k] for k in keys) == (-1, -1, -1, -1, 0)
+    assert tuple(env.c[k] for k in keys) == (-1, -1, -1, -1, 0, -1, -1)
+    # a close within MISS_XY_CM across has no direction: those two stay -1; a miss pointing at no
+    # other object reads 0
+    for toward, want in ((None, (-1, -1)), ("", (0, 250))):
+        ev = {**script[0][1], "target_xy_cm": 0.4 if toward is None else 3.0}
+        ev.update(toward=toward, toward_chance=None if toward is None else 0.25)
+        env = EpisodeEvents(Scripted([[ev]]))
+        env.reset()
+        *_, info = env.step(np.zeros(1))
+        assert (info["ev.close_toward"], info["ev.close_toward_chance_pm"]) == want
 
 
 def test_false_finishes_are_failed_episodes_that_claimed_done():

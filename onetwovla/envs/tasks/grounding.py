@@ -17,7 +17,11 @@ The first time the gripper closes in an episode (on an object or on nothing), th
 ``first_close`` event: the frame, the tool point's distance to the target's grasp point (3-D, and
 split into across and above) and the scene object whose grasp point is nearest. It tells an
 action that went for the named object and missed the grasp from one that went elsewhere, which
-success alone does not, and a close beside the object from one above it.
+success alone does not, and a close beside the object from one above it. Where the close is more
+than ``MISS_XY_CM`` across from the target's grasp point, the event also says whether the miss
+points at another scene object (within ``TOWARD_DEG`` of the direction to its grasp point): an
+action that reads a blend of the target's row and another's lands between them. ``toward_chance``
+is the share of all directions that would count, the rate a miss in a random direction scores.
 """
 
 from __future__ import annotations
@@ -31,6 +35,31 @@ from onetwovla.envs.language import join_and, relation, side_phrase
 
 REFERENCE_TYPES = ("name", "spatial", "attribute", "semantic")
 LIFT = 0.08
+MISS_XY_CM = 1.0
+"""A first close further across from the target's grasp point has a direction (``toward``)."""
+TOWARD_DEG = 25.0
+"""A miss points at an object when it is within this angle of the direction to the object."""
+_DIRECTIONS = np.linspace(0.0, 2.0 * np.pi, 3600, endpoint=False)
+
+
+def miss_direction(miss_xy, others_xy, names) -> tuple[str, float]:
+    """``(name, chance)``: the object among ``others_xy`` (offsets from the target, (N, 2)) that the
+    miss ``miss_xy`` (tool point - target, (2,)) points at within ``TOWARD_DEG`` (the nearest in angle;
+    ``""``: none), and the share of directions in the plane that point at one of them (the union of
+    their cones, on a 0.1 degree grid)."""
+    others = np.asarray(others_xy, dtype=np.float64).reshape(-1, 2)
+    miss = np.asarray(miss_xy, dtype=np.float64)
+    if not len(others):
+        return "", 0.0
+    angles = np.arctan2(others[:, 1], others[:, 0])
+    gap = np.abs((np.arctan2(miss[1], miss[0]) - angles + np.pi) % (2 * np.pi) - np.pi)
+    cone = np.deg2rad(TOWARD_DEG)
+    grid = np.abs((_DIRECTIONS[:, None] - angles[None] + np.pi) % (2 * np.pi) - np.pi)
+    chance = float((grid <= cone).any(axis=1).mean())
+    i = int(np.argmin(gap))
+    return (names[i] if gap[i] <= cone else ""), chance
+
+
 TABLE_COLOURS = (
     (0.62, 0.48, 0.34),
     (0.85, 0.85, 0.82),
@@ -178,7 +207,8 @@ class GroundingEnv(TabletopEnv):
     def _record_first_close(self) -> None:
         """At the episode's first close (``grasped`` or ``closed_empty`` this step): how far the
         tool point is from each scene object's grasp point (3-D, cm), and from the target's
-        horizontally and in height (positive: above it), with the frame, as a ``first_close``
+        horizontally and in height (positive: above it), with the frame and, for a miss across,
+        the object it points at (``toward``, see :func:`miss_direction`), as a ``first_close``
         event."""
         if not any(e["type"] in ("grasped", "closed_empty") for e in self.events):
             return
@@ -188,15 +218,25 @@ class GroundingEnv(TabletopEnv):
             for n in self.scene_names
         }
         nearest = min(dist, key=dist.__getitem__)
-        to_target = self.objects[key_of(self.target)].grasp_point() - tcp
+        target_gp = self.objects[key_of(self.target)].grasp_point()
+        to_target = target_gp - tcp
+        xy_cm = 100.0 * float(np.hypot(to_target[0], to_target[1]))
+        toward, chance = None, None
+        if xy_cm > MISS_XY_CM:
+            others = [n for n in self.scene_names if n != self.target]
+            offsets = [self.objects[key_of(n)].grasp_point()[:2] - target_gp[:2] for n in others]
+            toward, chance = miss_direction(-to_target[:2], offsets, others)
+            chance = round(chance, 3)
         self.first_close = {
             "frame": int(self.frame),
             "target_cm": round(dist[self.target], 2),
-            "target_xy_cm": round(100.0 * float(np.hypot(to_target[0], to_target[1])), 2),
+            "target_xy_cm": round(xy_cm, 2),
             "above_target_cm": round(-100.0 * float(to_target[2]), 2),
             "nearest": nearest,
             "nearest_cm": round(dist[nearest], 2),
             "on_target": nearest == self.target,
+            "toward": toward,
+            "toward_chance": chance,
         }
         self.emit("first_close", **self.first_close)
 
