@@ -9,6 +9,7 @@
 ``ev.failures``            errors that happened (``failure`` events, injected or not)
 ``ev.recovered``           failures followed by a completed subtask (the failed step was redone)
 ``ev.interactions``        human requests / interruptions (``human_said`` not of kind ``answer``)
+``ev.requests_followed``   human requests the robot carried out (``request_done`` events)
 ``ev.questions``           times the robot spoke (``robot_said``)
 ``ev.answers``             human answers to the robot's questions
 ``ev.reference_type``      grounding reference type index in ``REFERENCE_TYPES`` (-1: none)
@@ -20,6 +21,11 @@
 ``ev.close_xy_mm``         grounding: its horizontal distance to the target's grasp point, mm
 ``ev.close_above_mm``      grounding: its height above the target's grasp point, mm (signed;
                            read it only where the others are set)
+``ev.close_toward``        grounding: 1 when that close, more than ``MISS_XY_CM`` across from
+                           the target, points at another scene object, 0 when at none (-1: no
+                           close, or one within ``MISS_XY_CM`` across)
+``ev.close_toward_chance_pm`` grounding: the share of directions that would point at another
+                           object in that layout, per mille (-1 where ``ev.close_toward`` is)
 =========================  ====================================================================
 
 An interaction counts as handled when the episode then succeeds (the human's request changes
@@ -109,7 +115,7 @@ class EpisodeEvents(gym.Wrapper):
                 self.c["ev.close_step"] = int(ev["frame"])
                 self.c["ev.close_xy_mm"] = round(10.0 * float(ev["target_xy_cm"]))
                 self.c["ev.close_above_mm"] = round(10.0 * float(ev["above_target_cm"]))
-                if ev.get("toward") is not None:  # a miss across: does it point at another object
+                if ev["toward"] is not None:  # a miss across: does it point at another object
                     self.c["ev.close_toward"] = int(bool(ev["toward"]))
                     self.c["ev.close_toward_chance_pm"] = round(1000.0 * float(ev["toward_chance"]))
 
@@ -154,8 +160,9 @@ class EpisodeResult:
     """Grounding tasks: the first close's height above the target's grasp point (negative: below)."""
     first_close_toward: bool | None = None
     """Grounding tasks: the first close missed the target by more than ``MISS_XY_CM`` across, in the
-    direction of another scene object (``onetwovla.envs.tasks.grounding.miss_direction``); None:
-    no close, or one within ``MISS_XY_CM`` across."""
+    direction of another scene object (``onetwovla.envs.tasks.grounding.miss_direction``; the
+    summary counts it where the close was nearest the target); None: no close, or one within
+    ``MISS_XY_CM`` across."""
     first_close_toward_chance: float | None = None
     """The share of directions that point at another scene object in that episode's layout: what
     ``first_close_toward`` would be on average for a miss in a random direction."""

@@ -82,13 +82,14 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
             "median_above_target_cm": _median(r.first_close_above_cm for r in closed),
             "median_step": _median(r.first_close_step for r in closed),
         }
-        # misses across: how many point at another scene object, against the count expected of
-        # misses in random directions (each episode's share of directions that would count)
-        missed = [r for r in closed if r.first_close_toward is not None]
+        # closes nearest the target but more than MISS_XY_CM across (a close nearest another object
+        # points at it by construction): how many point at another object, against the count
+        # expected of misses in random directions (each episode's share of directions that count)
+        beside = [r for r in closed if r.first_close_on_target and r.first_close_toward is not None]
         out["first_close"].update(
-            misses_across=len(missed),
-            toward_other=sum(bool(r.first_close_toward) for r in missed),
-            toward_other_chance=round(sum(r.first_close_toward_chance for r in missed), 1),
+            beside_target=len(beside),
+            toward_other=sum(bool(r.first_close_toward) for r in beside),
+            toward_other_chance=round(sum(r.first_close_toward_chance for r in beside), 1),
         )
     return out
 
@@ -101,9 +102,9 @@ def _median(values) -> float | None:
 
 def first_close_text(summary: Mapping, detail: bool = False) -> str:
     """ "first close nearest the target k/N (median x cm from it)" for a grounding task's summary;
-    ``detail`` adds where that distance lies and when, and where the misses across point:
-    "(median x cm from it: a across, b above; step s); m of M misses across toward another object
-    (c by chance)"."""
+    ``detail`` adds where that distance lies and when, and where the closes beside the target
+    point: "(median x cm from it: a across, b above; step s); m of M beside the target toward
+    another object (c by chance)"."""
     fc = summary["first_close"]
     text = f"first close nearest the target {fc['on_target']}/{summary['episodes']}"
     if fc["median_target_cm"] is None:
@@ -115,10 +116,10 @@ def first_close_text(summary: Mapping, detail: bool = False) -> str:
     if detail and step is not None:
         text += f"; step {step:g}"
     text += ")"
-    if detail and fc.get("misses_across"):
+    if detail and fc.get("beside_target"):
         text += (
-            f"; {fc['toward_other']} of {fc['misses_across']} misses across toward another object "
-            f"({fc['toward_other_chance']:.1f} by chance)"
+            f"; {fc['toward_other']} of {fc['beside_target']} beside the target toward another "
+            f"object ({fc['toward_other_chance']:.1f} by chance)"
         )
     return text
 

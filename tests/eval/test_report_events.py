@@ -128,10 +128,10 @@ def test_summary_metrics_and_table(tmp_path):
         "median_target_xy_cm": pytest.approx(3.3),
         "median_above_target_cm": pytest.approx(-0.8),
         "median_step": pytest.approx(25.5),
-        # only the second close missed across (the first, 0.5 cm across, has no direction)
-        "misses_across": 1,
-        "toward_other": 1,
-        "toward_other_chance": pytest.approx(0.4),
+        # the first close, 0.5 cm across, has no direction; the second was nearest another object
+        "beside_target": 0,
+        "toward_other": 0,
+        "toward_other_chance": 0,
     }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
@@ -139,10 +139,10 @@ def test_summary_metrics_and_table(tmp_path):
         "| name 100%, spatial 0%; first close nearest the target 1/3 (median 3.7 cm from it) |" in table
     )
     assert first_close_text(s, detail=True) == (
-        "first close nearest the target 1/3 (median 3.7 cm from it: 3.3 across, -0.8 above; step 25.5); "
-        "1 of 1 misses across toward another object (0.4 by chance)"
+        "first close nearest the target 1/3 (median 3.7 cm from it: 3.3 across, -0.8 above; step 25.5)"
     )
-    # the chance is summed over the misses across: what misses in random directions would score
+    # closes nearest the target and more than 1 cm across: counted, with the chance summed over
+    # them (what misses in random directions would score)
     more = [
         _r(
             False,
@@ -152,10 +152,14 @@ def test_summary_metrics_and_table(tmp_path):
             first_close_toward=t,
             first_close_toward_chance=c,
         )
-        for t, c in ((True, 0.3), (False, 0.25))
+        for t, c in ((True, 0.3), (False, 0.2))
     ]
-    fc = summarize(rs + more)["first_close"]
-    assert (fc["misses_across"], fc["toward_other"], fc["toward_other_chance"]) == (3, 2, pytest.approx(1.0))
+    s2 = summarize(rs + more)
+    fc = s2["first_close"]
+    assert (fc["beside_target"], fc["toward_other"], fc["toward_other_chance"]) == (2, 1, pytest.approx(0.5))
+    assert first_close_text(s2, detail=True).endswith(
+        "; 1 of 2 beside the target toward another object (0.5 by chance)"
+    )
     paths = write_report(tmp_path, {"onetwovla": {"T": s}}, {"onetwovla": {"T": rs}})
     assert all(p.is_file() for p in paths.values())
     with pytest.raises(ValueError, match="no episodes"):
@@ -173,7 +177,7 @@ def test_first_close_is_reported_for_grounding_tasks_only():
         "median_target_xy_cm": None,
         "median_above_target_cm": None,
         "median_step": None,
-        "misses_across": 0,
+        "beside_target": 0,
         "toward_other": 0,
         "toward_other_chance": 0,
     }

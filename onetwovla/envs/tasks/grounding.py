@@ -52,12 +52,15 @@ def miss_direction(miss_xy, others_xy, names) -> tuple[str, float]:
     if not len(others):
         return "", 0.0
     angles = np.arctan2(others[:, 1], others[:, 0])
-    gap = np.abs((np.arctan2(miss[1], miss[0]) - angles + np.pi) % (2 * np.pi) - np.pi)
+
+    def gap(a):  # the unsigned angle between a and each object's direction, in [0, pi]
+        return np.abs((np.asarray(a)[..., None] - angles + np.pi) % (2 * np.pi) - np.pi)
+
     cone = np.deg2rad(TOWARD_DEG)
-    grid = np.abs((_DIRECTIONS[:, None] - angles[None] + np.pi) % (2 * np.pi) - np.pi)
-    chance = float((grid <= cone).any(axis=1).mean())
-    i = int(np.argmin(gap))
-    return (names[i] if gap[i] <= cone else ""), chance
+    chance = float((gap(_DIRECTIONS) <= cone).any(axis=1).mean())
+    gaps = gap(np.arctan2(miss[1], miss[0]))
+    i = int(np.argmin(gaps))
+    return (names[i] if gaps[i] <= cone else ""), chance
 
 
 TABLE_COLOURS = (
