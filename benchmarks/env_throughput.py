@@ -87,8 +87,13 @@ def rollouts(episodes: int, workers: int) -> tuple[float, int, int]:
     return time.perf_counter() - t, sum(abs(x) for x in out), sum(x > 0 for x in out)
 
 
-def dataset(episodes: int, workers: int) -> float:
+def dataset(episodes: int, workers: int, lerobot_embedding: bool = False) -> float:
+    """Seconds to collect ``episodes`` into a dataset; ``lerobot_embedding``: with LeRobot's own
+    row-by-row image embedding instead of the writer's batched one (the same files)."""
+    import contextlib
+
     from onetwovla.cli.collect import CollectConfig, collect
+    from onetwovla.data import storage
 
     try:
         import datasets
@@ -96,12 +101,18 @@ def dataset(episodes: int, workers: int) -> float:
         datasets.disable_progress_bars()
     except ImportError:
         pass
-    with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
-        collect(
-            CollectConfig(task="Hotpot", episodes=episodes, root=f"{tmp}/hotpot", seed=0, workers=workers)
-        )
-        return time.perf_counter() - t
+    batched = storage._batched_image_embedding
+    if lerobot_embedding:
+        storage._batched_image_embedding = contextlib.nullcontext
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            collect(
+                CollectConfig(task="Hotpot", episodes=episodes, root=f"{tmp}/hotpot", seed=0, workers=workers)
+            )
+            return time.perf_counter() - t
+    finally:
+        storage._batched_image_embedding = batched
 
 
 def pictures(folder: str, scale: int = 4) -> list[str]:
@@ -153,9 +164,10 @@ def main() -> None:
     )
     if not args.skip_dataset:
         dt = dataset(args.episodes, args.workers)
+        dt_rows = dataset(args.episodes, args.workers, lerobot_embedding=True)
         print(
             f"{args.episodes} Hotpot expert episodes written as a LeRobot dataset with annotations: "
-            f"{dt:.1f} s"
+            f"{dt:.1f} s; {dt_rows:.1f} s with LeRobot's row-by-row image embedding ({dt / dt_rows:.2f}x)"
         )
     if args.pictures:
         for path in pictures(args.pictures):

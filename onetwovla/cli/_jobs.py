@@ -131,8 +131,8 @@ def job_train_budget(
     job_minutes: float | None,
     elapsed_s: float,
     collect_s: float,
-    eval_ratio: float = 2.0,
-    overhead_s: float = 60.0,
+    eval_ratio: float = 2.5,
+    overhead_s: float = 80.0,
     floor_s: float = 60.0,
 ) -> tuple[float, bool]:
     """The wall-time budget of each training run when the whole job has to end within
@@ -140,8 +140,10 @@ def job_train_budget(
 
     What is left of the job after ``elapsed_s`` (collection included) goes to training, less an
     evaluation reserve of ``eval_ratio`` times the collection's wall time (evaluation steps the same
-    simulator, with the model in the loop; two main jobs measured 1.7x and 1.9x) and ``overhead_s``
-    for the trainers' start-up and the report. The budget never exceeds ``train_minutes`` (a fast
+    simulator, with the model in the loop: a Hotpot main job whose OneTwoVLA failed 17 of its 20
+    episodes, most of them to the 400-step limit, evaluated in 2.4x its collection's time, on a
+    2-core Xeon) and ``overhead_s`` for the trainers' start-up, their last steps past the budget
+    and the report (71 s in that job). The budget never exceeds ``train_minutes`` (a fast
     machine trains as long as without the bound) and never falls below ``floor_s`` (or the cap, if
     smaller); ``floored`` says the bound could not be kept. ``job_minutes=None``: ``train_minutes``
     as given."""

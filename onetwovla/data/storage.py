@@ -119,6 +119,31 @@ def _lerobot():
     return LeRobotDataset
 
 
+def _embed_images_batched(dataset):
+    """LeRobot's ``io_utils.embed_images`` (the PNG files' bytes into the Arrow table before the
+    episode's parquet is written), mapped over batches of rows instead of row by row: the same
+    table, without the per-row cost of ``datasets.map`` (0.7 s of a 136-frame, two-camera episode's
+    1.9 s save on a 2-core Xeon)."""
+    from datasets.table import embed_table_storage
+
+    fmt = dataset.format
+    dataset = dataset.with_format("arrow").map(embed_table_storage, batched=True, batch_size=1000)
+    return dataset.with_format(**fmt)
+
+
+@contextlib.contextmanager
+def _batched_image_embedding():
+    """Save episodes with :func:`_embed_images_batched` in place of LeRobot's row-by-row version."""
+    from lerobot.datasets import dataset_writer
+
+    previous = dataset_writer.embed_images
+    dataset_writer.embed_images = _embed_images_batched
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = previous
+
+
 @contextlib.contextmanager
 def _quiet_progress_bars():
     """Hide the HF ``datasets`` progress bars LeRobot opens per saved episode."""
@@ -414,7 +439,7 @@ class DemoWriter:
             )
         if annotation.episode != index:
             annotation = dataclasses.replace(annotation, episode=index)
-        with _quiet_progress_bars():
+        with _quiet_progress_bars(), _batched_image_embedding():
             # in-process video encoding: a forked encoder pool can die in processes that already
             # run torch / memmap threads, and it gains nothing on a few cores
             self._ds.save_episode(parallel_encoding=False)

@@ -5,6 +5,8 @@
 ``seed_base + i``; the default base (10**6) is disjoint from the collection seeds of
 ``onetwovla-collect`` (which start at its ``seed``, far below), and ``exclude_seeds`` checks it.
 The first ``videos`` episodes are written as mp4 with the reasoning and decision on each frame.
+A policy that reads no camera (object tokens) gets blank camera frames in the other episodes:
+the env renders only the episodes that are recorded.
 """
 
 from __future__ import annotations
@@ -102,6 +104,24 @@ def collection_seeds(dataset_dir: str | Path) -> tuple[int, ...]:
     return tuple(sorted(out))
 
 
+class CamerasOnlyFor(gym.Wrapper):
+    """Render the cameras only in the episodes of ``seeds`` (blank frames in the others).
+
+    For policies that read no camera: the images then only feed the videos, and rendering the two
+    cameras is a tenth of an evaluation step in object mode. An env made with
+    ``render_cameras=False`` stays blank."""
+
+    def __init__(self, env: gym.Env, seeds: Sequence[int]) -> None:
+        super().__init__(env)
+        self.seeds = frozenset(int(s) for s in seeds)
+        self._render = bool(getattr(env.unwrapped, "render_cameras", True))
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if hasattr(self.env.unwrapped, "render_cameras"):
+            self.env.unwrapped.render_cameras = self._render and seed is not None and int(seed) in self.seeds
+        return self.env.reset(seed=seed, options=options)
+
+
 def _episode_env(
     cfg: EvalConfig,
     layout: L.StateLayout,
@@ -135,13 +155,15 @@ def evaluate(
     seeds = cfg.seeds
     n_envs = min(cfg.num_envs, len(seeds))
     per_env = [seeds[j::n_envs] for j in range(n_envs)]
+    want = set(seeds)
+    video_seeds = set(seeds[: cfg.videos]) if out_dir is not None else set()
+    if not layout.use_images:  # the frames only feed the videos
+        wrappers = [*wrappers, partial(CamerasOnlyFor, seeds=video_seeds)]
     # without shared buffers SerialEnv stacks the envs' outputs instead of copying every key into a
     # preallocated tensordict: the same episodes, 8-11% less evaluation time (Hotpot, 2 envs)
     env = SerialEnv(
         n_envs, [partial(_episode_env, cfg, layout, s, wrappers) for s in per_env], use_buffers=False
     )
-    want = set(seeds)
-    video_seeds = set(seeds[: cfg.videos]) if out_dir is not None else set()
     results: dict[int, EpisodeResult] = {}
     traces: dict[int, list] = {j: [] for j in range(n_envs)}
     said: dict[int, list] = {j: [] for j in range(n_envs)}  # each episode's reasoning steps

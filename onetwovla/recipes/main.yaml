@@ -14,13 +14,14 @@ collect:
   workers: 2
 train_minutes: 13.5                        # wall-time budget of each training run (both run at once), at most
 job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
-eval_reserve: 2.0                          # after collection, less this many times the collection's time
+eval_reserve: 2.5                          # after collection, less this many times the collection's time
+                                           # (measured 2.4x with 4 envs, most episodes failing to their limit)
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:
   episodes: 20
   videos: 2
-  num_envs: 2
+  num_envs: 4                              # 0.78x the evaluation time of 2 envs (Hotpot, 2-core Xeon)
 eval_overrides: []
 model_size: tiny
 parallel: true                             # train (and evaluate) the methods at the same time

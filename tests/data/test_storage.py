@@ -161,3 +161,28 @@ def test_writer_killed_before_its_first_commit(tmp_path):
     w.add_episode(_arrays(5, 0), None, task="Again.")
     w.close()
     assert storage.DemoDataset(root).num_episodes == 1
+
+
+def test_batched_image_embedding_matches_lerobot(tmp_path):
+    """The writer's batched embedding gives LeRobot's table, and LeRobot's own function is back after."""
+    import datasets
+    from lerobot.datasets import dataset_writer
+    from lerobot.datasets.io_utils import embed_images
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    paths = []
+    for i in range(7):
+        p = tmp_path / f"frame_{i}.png"
+        Image.fromarray(rng.integers(0, 255, (8, 8, 3), dtype=np.uint8)).save(p)
+        paths.append(str(p))
+    feats = datasets.Features({"img": datasets.Image(), "x": datasets.Value("float32")})
+    ds = datasets.Dataset.from_dict({"img": paths, "x": list(range(7))}, features=feats)
+    ours, theirs = storage._embed_images_batched(ds), embed_images(ds)
+    assert ours.data.table.equals(theirs.data.table)
+    assert ours.format == theirs.format == ds.format
+    assert ours.data.table.column("img")[3].as_py()["bytes"] == Path(paths[3]).read_bytes()
+    before = dataset_writer.embed_images
+    with storage._batched_image_embedding():
+        assert dataset_writer.embed_images is storage._embed_images_batched
+    assert dataset_writer.embed_images is before

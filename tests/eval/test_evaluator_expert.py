@@ -52,6 +52,11 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
         assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
         assert all(r.subtasks >= 3 for r in results if r.success)
     assert results[0].video and (tmp_path / "videos").is_dir()
+    # the policy reads no camera, so only the recorded episode is rendered: its frames have content
+    import imageio.v3 as iio
+
+    first = iio.imread(results[0].video, index=0, plugin="pyav")
+    assert first[: 3 * 64].std() > 5  # the upscaled camera views above the text panel
 
 
 class ClaimsFinished(NullPolicy):

@@ -87,12 +87,12 @@ def test_job_bound_sizes_training_from_what_collection_left():
     from onetwovla.cli._jobs import job_train_budget
 
     assert job_train_budget(13.5, None, 500.0, 400.0) == (810.0, False)  # no bound: as given
-    # 19 min = 1140 s; fast: 1140 - 100 - 2*100 - 60 = 780 < 810
-    assert job_train_budget(13.5, 19, 100.0, 100.0) == (780.0, False)
+    # 19 min = 1140 s; fast: 1140 - 100 - 2.5*100 - 80 = 710 < 810
+    assert job_train_budget(13.5, 19, 100.0, 100.0) == (710.0, False)
     assert job_train_budget(13.5, 25, 100.0, 100.0) == (810.0, False)  # capped at train_minutes
-    # the slow evening's collection (212 s): 1140 - 215 - 424 - 60 = 441 s of training
-    budget, floored = job_train_budget(13.5, 19, 215.0, 212.0)
-    assert budget == pytest.approx(441.0) and not floored
+    # the slow Xeon's collection (135 s, 137 s into the job): 1140 - 137 - 337.5 - 80 = 585.5 s
+    budget, floored = job_train_budget(13.5, 19, 137.0, 135.0)
+    assert budget == pytest.approx(585.5) and not floored
     assert job_train_budget(13.5, 19, 900.0, 900.0) == (60.0, True)  # the floor, and it says so
     assert job_train_budget(0.5, 19, 900.0, 900.0) == (30.0, True)  # a floor above the cap is the cap
     assert job_train_budget(13.5, 19, 100.0, 100.0, eval_ratio=0.0, overhead_s=0.0) == (810.0, False)
