@@ -16,7 +16,8 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
 
     However this returns (done, a child failed, Ctrl-C, or SIGTERM to this process), no child is left
     running: the ones still going are terminated and waited for (a killed training resumes from its
-    last checkpoint when run again). Returns the wall time in seconds."""
+    last checkpoint when run again). On Linux the children also get SIGTERM when this process is
+    killed outright (SIGKILL). Returns the wall time in seconds."""
     t0 = time.perf_counter()
     env = {
         **os.environ,
@@ -34,7 +35,13 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
             while pending and len(running) < max(1, max_parallel):
                 cmd, lg = pending.pop(0)
                 lg.parent.mkdir(parents=True, exist_ok=True)
-                proc = subprocess.Popen(list(cmd), stdout=lg.open("w"), stderr=subprocess.STDOUT, env=env)
+                proc = subprocess.Popen(
+                    list(cmd),
+                    stdout=lg.open("w"),
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    preexec_fn=_die_with(os.getpid()) if sys.platform.startswith("linux") else None,
+                )
                 running.append((proc, cmd, lg))
             time.sleep(0.5)
             for job in list(running):
@@ -51,6 +58,20 @@ def run_jobs(cmds: Sequence[Sequence[str]], logs: Sequence[Path], max_parallel: 
         if installed:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     return time.perf_counter() - t0
+
+
+def _die_with(parent: int):
+    """A ``preexec_fn`` for Linux children: SIGTERM when the runner dies, even by SIGKILL (which no
+    handler of the runner sees), so no training is left running without its job."""
+
+    def arm() -> None:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the runner died before the request was in place
+            os._exit(1)
+
+    return arm
 
 
 def _exit_on_sigterm():

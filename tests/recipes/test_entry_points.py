@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -103,18 +104,18 @@ def test_job_bound_sizes_training_from_what_collection_left():
 
 
 def _alive(pid: int) -> bool:
-    import os
-
+    """``pid`` runs (a zombie waiting for its reaper does not)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
         return False
-    return True
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-@pytest.mark.parametrize("how", ["sigterm", "failure"])
+@pytest.mark.parametrize("how", ["sigterm", "failure", "sigkill"])
 def test_run_jobs_leaves_no_child_running(how, tmp_path):
-    """A job runner stopped by SIGTERM, or by one of its jobs failing, terminates the others."""
+    """A job runner stopped by SIGTERM, by one of its jobs failing, or killed outright (SIGKILL, on
+    Linux), leaves none of its jobs running."""
     import os
     import signal
     import time
@@ -139,7 +140,15 @@ def test_run_jobs_leaves_no_child_running(how, tmp_path):
     assert len(children) == 2 and all(_alive(c) for c in children)
     if how == "sigterm":
         os.kill(parent.pid, signal.SIGTERM)
+    elif how == "sigkill":
+        os.kill(parent.pid, signal.SIGKILL)
     _, err = parent.communicate(timeout=60)
     assert parent.returncode != 0
-    assert ("stopped by signal" in err) if how == "sigterm" else ("test jobs failed" in err), err[-2000:]
+    if how == "sigkill":
+        assert parent.returncode == -signal.SIGKILL
+        deadline = time.monotonic() + 30
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+    else:
+        assert ("stopped by signal" in err) if how == "sigterm" else ("test jobs failed" in err), err[-2000:]
     assert not any(_alive(c) for c in children)
