@@ -108,8 +108,8 @@ class CamerasOnlyFor(gym.Wrapper):
     """Render the cameras only in the episodes of ``seeds`` (blank frames in the others).
 
     For policies that read no camera: the images then only feed the videos, and rendering the two
-    cameras is a tenth of an evaluation step in object mode. An env made with
-    ``render_cameras=False`` stays blank."""
+    cameras is about a quarter of an object-mode evaluation step (Hotpot, 4 envs: 13.2 against
+    17.5 s for 4 episodes of 200 steps). An env made with ``render_cameras=False`` stays blank."""
 
     def __init__(self, env: gym.Env, seeds: Sequence[int]) -> None:
         super().__init__(env)
