@@ -175,8 +175,8 @@ class EpisodeResult:
     """The policy's reasoning said the task was complete (``policy.finished``: it then stands
     still, Algorithm 1's loop condition); with ``success`` False, a false finish."""
     reasoning_time_s: float = 0.0
-    """Modelled reasoning seconds (the latency model) within the episode: for the dual-system, a call
-    still in flight when the episode ends counts up to the end."""
+    """Modelled reasoning seconds (the latency model); for the dual-system, the steps System Two was
+    busy, so a call still in flight when the episode ends counts up to the end."""
     reasoning_wall_s: float = 0.0
     completion_time_s: float = 0.0
     """Robot time: control steps at 20 Hz plus the modelled reasoning latency the robot stood still

@@ -261,11 +261,6 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         completion = run_time + max(0.0, reasoning_time - held / cfg.fps)
     else:
         completion = run_time
-        if L.COUNTDOWN in nxt.keys():
-            # a call still in flight at the end counts up to the end only (to the step): System Two
-            # reasons alongside acting, for at most the whole episode
-            unfinished = max(0, int(g(L.COUNTDOWN)) - 1) / cfg.fps
-            reasoning_time = min(run_time, max(0.0, reasoning_time - unfinished))
     success = bool(g("ev.success")) or bool(g("success"))
     interactions = int(g("ev.interactions"))
     close_mm = int(g("ev.close_target_mm"))

@@ -94,11 +94,13 @@ class DualSystemPolicy(_StatefulPolicy):
                     st[L.PENDING_REF_IMAGES][i] = obs.images[i]
                 lat = cfg.latency.reasoning_call(texts[j], n_out[j])
                 cd[i] = max(dual.min_latency_steps, math.ceil(lat * cfg.fps))
-                st[L.REASONING_TIME][i] += lat
                 st[L.REASONING_WALL][i] += wall
                 st[L.NUM_REASONING][i] += 1
                 st[L.SINCE_CALL][i] = 0
         st[L.SINCE_CALL] += 1
+        # System Two's modelled time counts as it passes, one step per step with a call in flight:
+        # a call still running when the episode ends counts up to the end
+        st[L.REASONING_TIME][cd > 0] += 1.0 / cfg.fps
         # 3) System One acts on the latest command (stands still until there is one)
         has_cmd = st[L.REASONING_LEN] > 0
         hold |= ~has_cmd

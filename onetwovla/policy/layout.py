@@ -28,7 +28,8 @@ key                                dtype    shape (per env)  meaning
 ``policy.num_truncated``           int64    ()               reasoning read up to a repeated field
 ``policy.num_forced_act``          int64    ()               times the reasoning bound forced an action
 ``policy.num_act_calls``           int64    ()               act-mode calls this episode
-``policy.reasoning_time``          float32  ()               modelled reasoning seconds (latency model)
+``policy.reasoning_time``          float32  ()               modelled reasoning seconds (latency model;
+                                                             dual-system: System Two's busy steps so far)
 ``policy.reasoning_wall``          float32  ()               measured reasoning seconds on this machine
 ``policy.decision``                int64    ()               this step: BOR=1, BOA=0, -1 no model call
 ``policy.holding``                 bool     ()               this step: standing still while reasoning

@@ -1,4 +1,4 @@
-"""The dual-system's reasoning share counts System Two's time within the episode only."""
+"""The dual-system's reasoning time is System Two's busy time within the episode."""
 
 import sys
 from pathlib import Path
@@ -15,7 +15,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policy"))
 from fake_backend import FakeBackend  # noqa: E402
 
 
-def test_a_call_running_past_the_end_counts_up_to_the_end():
+@pytest.mark.parametrize(
+    "latency_s,call_every,calls,busy_s",
+    [
+        (3.0, 5, 1, 2.0),  # the call made at step 0 would run to 3 s; the episode ends at 2 s
+        (0.2, 10, 4, 0.8),  # calls at steps 0, 10, 20, 30, each answered after 4 steps
+    ],
+)
+def test_system_two_time_counts_within_the_episode(latency_s, call_every, calls, busy_s):
     torch.set_num_threads(1)
     env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
     layout = StateLayout(
@@ -25,21 +32,20 @@ def test_a_call_running_past_the_end_counts_up_to_the_end():
         ensemble_slots=1,
         dual_system=True,
     )
-    # one call in flight at a time; each answer takes 3 s (60 steps) and the episodes end at 40 steps
-    latency = LatencyModel(reason_base_s=3.0, reason_per_token_s=0.0)
+    # one call in flight at a time; the episodes end at 40 steps (2 s)
+    latency = LatencyModel(reason_base_s=latency_s, reason_per_token_s=0.0)
     policy = DualSystemPolicy(
         FakeBackend(),
         FakeBackend(chunk_value=0.0),
         PolicyConfig(method="dual_system", latency=latency),
         layout,
-        DualSystemConfig(call_every=5),
+        DualSystemConfig(call_every=call_every),
     )
     cfg = EvalConfig(
         task="GroundingSingle", episodes=2, num_envs=1, max_steps=40, videos=0, timing="parallel"
     )
     summary, results = evaluate(policy, layout, cfg)
     for r in results:
-        assert r.steps == 40 and r.num_reasoning == 1  # the first call's answer never arrives
-        # the call made at step 0 would run to 3 s; the episode ends at 2 s
-        assert r.reasoning_time_s == pytest.approx(2.0)
-    assert summary["reasoning_time_share"] == pytest.approx(1.0)
+        assert r.steps == 40 and r.num_reasoning == calls
+        assert r.reasoning_time_s == pytest.approx(busy_s, rel=1e-5)
+    assert summary["reasoning_time_share"] == pytest.approx(busy_s / 2.0, rel=1e-5)
