@@ -10,7 +10,10 @@ so sequence lengths are the main job's. All variants train identical copies of t
 same batches, round-robin, so the ratio is paired per round.
 
     MUJOCO_GL=egl python benchmarks/train_step.py [--method onetwovla|flat] [--batch-size 16] [--dataset DIR]
-        [--without-reference]
+        [--without-reference] [--flow-draws 2 4]
+
+``--flow-draws K ...`` also times the trainer's step with K flow-matching draws per sample (K
+action-expert blocks beside one prefix pass, ``method.loss.flow_draws``).
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ class _PerParamEMA(EMA):
                 self.shadow[name].lerp_(p.detach(), 1.0 - self.decay)
 
 
-def step_fn(model, batches, fused: bool, split: bool):
-    loss = OneTwoVLALoss(model, split_passes=split)
+def step_fn(model, batches, fused: bool, split: bool, flow_draws: int = 1):
+    loss = OneTwoVLALoss(model, split_passes=split, flow_draws=flow_draws)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=1e-4, weight_decay=1e-4, **({"fused": True} if fused else {}))
     ema = EMA(model, 0.99) if fused else _PerParamEMA(model, 0.99)
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="also time the trainer's step on a model without the reference frame (the baselines' layout)",
     )
+    p.add_argument("--flow-draws", type=int, nargs="*", default=[], help="also time K flow draws per sample")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -112,6 +116,9 @@ def main(argv: list[str] | None = None) -> None:
         bare = OneTwoVLA(model_config("tiny", tok, sampler, scfg, {"use_reference": False}))
         bare.set_normalization(sampler.stats())
         fns[no_ref] = step_fn(bare, batches, fused=True, split=True)
+    draws = {k: f"the trainer's step with {k} flow draws per sample" for k in args.flow_draws}
+    for k, name in draws.items():
+        fns[name] = step_fn(copy.deepcopy(base), batches, fused=True, split=True, flow_draws=k)
     times = time_rounds(fns, args.repeats, warmup=3)
     old, joint, new = list(times.values())[:3]
     n_text = sum(int(b[keys.REASONING_MASK][:, 1:].any(-1).sum()) for b in batches)
@@ -131,6 +138,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.without_reference:
         ratio = fmt_ratio(times[no_ref], new)
         rows.append(["ratio without / with the reference frame (the trainer's step)", ratio])
+    for k, name in draws.items():
+        rows.append([f"ratio {k} flow draws / 1 (the trainer's step)", fmt_ratio(times[name], new)])
     lines += ["", *md_table(["variant", "ms per step, median (IQR)"], rows)]
     print("\n".join(lines))
     if tmp is not None:

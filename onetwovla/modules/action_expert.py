@@ -63,19 +63,31 @@ class FlowMatchingHead(nn.Module):
         """Expert outputs (B, 1 + H_a, W_e) -> predicted velocity (B, H_a, D_a)."""
         return self.action_out_proj(expert_out[:, 1:])
 
-    def block_mask(self, batch_size: int, device: torch.device) -> Tensor:
-        """(B, 1 + H_a, 1 + H_a) attention inside the action-expert block (pi0): the state token sees
-        itself; action tokens see the state and every action token."""
+    def block_mask(self, batch_size: int, device: torch.device, copies: int = 1) -> Tensor:
+        """(B, n, n) attention inside the action-expert block (pi0), ``n = copies * (1 + H_a)``: the
+        state token sees itself; action tokens see the state and every action token. With several
+        ``copies`` (several flow draws of one prefix in training) each copy sees only itself."""
         n = self.num_tokens
         m = torch.ones(n, n, dtype=torch.bool, device=device)
         m[0, 1:] = False
-        return m[None].expand(batch_size, n, n)
+        if copies > 1:
+            m = torch.block_diag(*[m] * copies)
+        return m[None].expand(batch_size, *m.shape)
 
-    def training_draws(self, action_shape: torch.Size, device: torch.device) -> tuple[Tensor, Tensor]:
-        """Noise (B, H_a, D_a) and flow times (B,) of one training batch, from the global RNG in
-        that order (the model's forward and the loss's split passes draw through here alike)."""
-        noise = torch.randn(action_shape, dtype=torch.float32, device=device)
-        return noise, self.sample_time(action_shape[0], device)
+    def training_draws(
+        self, action_shape: torch.Size, device: torch.device, draws: int = 1
+    ) -> tuple[Tensor, Tensor]:
+        """Noise and flow times of one training batch, from the global RNG in that order (the
+        model's forward and the loss's split passes draw through here alike): (B, H_a, D_a) and
+        (B,), or with ``draws`` > 1 draws per sample (B, draws, H_a, D_a) and (B, draws)."""
+        B = action_shape[0]
+        if draws < 1:
+            raise ValueError(f"flow draws per training sample must be >= 1, got {draws}")
+        if draws == 1:
+            noise = torch.randn(action_shape, dtype=torch.float32, device=device)
+            return noise, self.sample_time(B, device)
+        noise = torch.randn((B, draws, *action_shape[1:]), dtype=torch.float32, device=device)
+        return noise, self.sample_time(B * draws, device).view(B, draws)
 
     def sample_time(self, batch_size: int, device: torch.device) -> Tensor:
         """Flow times ``Beta(alpha, beta) * scale + offset`` from the global RNG.  (B,)"""
@@ -88,10 +100,13 @@ class FlowMatchingHead(nn.Module):
 def flow_loss_per_sample(pred: Tensor, target: Tensor, action_is_pad: Tensor) -> tuple[Tensor, Tensor]:
     """Mean squared velocity error per sample over real (non-padded) steps.
 
-    pred, target (B, H_a, D_a); action_is_pad (B, H_a) -> loss (B,), real-step count (B,)
+    pred, target (B, H_a, D_a), or (B, K, H_a, D_a) for K flow draws per sample (averaged over the
+    draws); action_is_pad (B, H_a) -> loss (B,), real-step count (B,)
     """
     real = (~action_is_pad).to(pred.dtype)  # (B, H_a)
-    sq = (pred - target).pow(2).mean(-1)  # (B, H_a)
+    sq = (pred - target).pow(2).mean(-1)  # (B, H_a) or (B, K, H_a)
+    if sq.ndim == 3:
+        sq = sq.mean(1)
     n = real.sum(-1)
     return (sq * real).sum(-1) / n.clamp_min(1.0), n
 

@@ -52,6 +52,9 @@ class OneTwoVLALoss(LossModule):
             code weights text and flow 1:1).
         split_passes: run reasoning-text samples and the other samples as two model passes (the
             same loss, less padding; ``method.loss.split_passes=false`` in the recipes for one pass).
+        flow_draws: flow-matching draws (noise and time) per sample, run as that many
+            action-expert blocks beside one prefix pass; the flow term averages them
+            (``method.loss.flow_draws`` in the recipes).
     """
 
     @dataclass
@@ -75,8 +78,12 @@ class OneTwoVLALoss(LossModule):
         reasoning_weight: float = 1.0,
         flow_weight: float = 1.0,
         split_passes: bool = True,
+        flow_draws: int = 1,
     ) -> None:
         super().__init__()
+        if int(flow_draws) < 1:
+            raise ValueError(f"OneTwoVLALoss: flow_draws must be >= 1, got {flow_draws}")
+        self.flow_draws = int(flow_draws)
         self.model = model
         self.decision_weight = float(decision_weight)
         self.reasoning_weight = float(reasoning_weight)
@@ -101,12 +108,12 @@ class OneTwoVLALoss(LossModule):
         first, in the order the joint pass draws them, so both give the same numbers for a seed."""
         td = tensordict
         if not self.split_passes:
-            return self.loss_from_outputs(td, self.model(td))
+            return self.loss_from_outputs(td, self.model(td, flow_draws=self.flow_draws))
         text = self._text_samples(td)
         noise = time = None
         if keys.ACTION in td.keys():
             action = td.get(keys.ACTION)
-            noise, time = self.model.flow.training_draws(action.shape, action.device)
+            noise, time = self.model.flow.training_draws(action.shape, action.device, self.flow_draws)
         stats = []
         for sel in (text, ~text):
             if not bool(sel.any()):

@@ -323,11 +323,14 @@ class OneTwoVLA(nn.Module):
         suffix_mask: Tensor | None = None,
         expert_embeds: Tensor | None = None,
         prefix_rows: Tensor | None = None,
+        expert_copies: int = 1,
     ) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """One pass over prefix (+ suffix text) (+ state/action tokens) with the joint mask.
 
         With ``prefix_rows`` (B, K) the prefix output holds only those rows (B, K, W): the last
-        layer then skips the queries, output projection and MLP of every other prefix token."""
+        layer then skips the queries, output projection and MLP of every other prefix token.
+        ``expert_embeds`` may hold ``expert_copies`` action-expert blocks one after another (several
+        flow draws of one prefix): each sees the prefix and itself, at the same positions."""
         B, Np = prefix_pad.shape
         dev = prefix_pad.device
         Ns = 0 if suffix_tokens is None else suffix_tokens.shape[1]
@@ -341,7 +344,7 @@ class OneTwoVLA(nn.Module):
             causal = torch.ones(Ns, Ns, dtype=torch.bool, device=dev).tril()
             mask[:, Np : Np + Ns, Np : Np + Ns] = causal[None] & suffix_mask.bool()[:, None, :]
         if Ne:
-            mask[:, Np + Ns :, Np + Ns :] = self.flow.block_mask(B, dev)
+            mask[:, Np + Ns :, Np + Ns :] = self.flow.block_mask(B, dev, copies=expert_copies)
         mask |= torch.eye(total, dtype=torch.bool, device=dev)[None]
         hidden = [prefix_embeds]
         pos = [prefix_pos]
@@ -349,7 +352,8 @@ class OneTwoVLA(nn.Module):
             hidden[0] = torch.cat([prefix_embeds, self.backbone.embed(suffix_tokens)], dim=1)
             pos[0] = torch.cat([prefix_pos, start + torch.arange(Ns, device=dev)[None]], dim=1)
         hidden.append(expert_embeds)
-        pos.append(start + torch.arange(Ne, device=dev)[None] if Ne else None)
+        expert_pos = torch.arange(Ne // expert_copies, device=dev).repeat(expert_copies)
+        pos.append(start + expert_pos[None] if Ne else None)
         last_rows = None
         if prefix_rows is not None:
             kept = prefix_rows
@@ -496,13 +500,23 @@ class OneTwoVLA(nn.Module):
 
     # ------------------------------------------------------------------ training forward
     def forward(
-        self, td: TensorDictBase, noise: Tensor | None = None, time: Tensor | None = None
+        self,
+        td: TensorDictBase,
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+        flow_draws: int = 1,
     ) -> TensorDict:
         """One pass over prefix, suffix text and (when the batch has actions) state + noisy actions.
 
         Returns a TensorDict with ``decision_logits`` (B, 2), ``suffix_hidden`` (B, L_s, W) (final
         hidden of every suffix token; token j is predicted from position j-1) and, with actions,
         ``flow_pred``/``flow_target`` (B, H_a, D_a) in normalised units and ``flow_time`` (B,).
+
+        ``flow_draws`` K > 1 (or ``noise`` (B, K, H_a, D_a) with ``time`` (B, K)) draws K noisy
+        chunks per sample and runs them as K action-expert blocks beside one prefix pass, each
+        attending to the prefix and to itself only: ``flow_pred``/``flow_target`` are then
+        (B, K, H_a, D_a) and ``flow_time`` (B, K). Each block's prediction is the one a pass with
+        that block alone gives; the prefix is paid once for K flow-matching targets.
         """
         c = self.config
         owner = "OneTwoVLA.forward"
@@ -526,24 +540,44 @@ class OneTwoVLA(nn.Module):
                     f"got {tuple(actions.shape)}"
                 )
             state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner)))
+            if noise is not None and noise.ndim == 4:
+                flow_draws = noise.shape[1]
             if noise is None or time is None:
-                drawn = self.flow.training_draws(actions.shape, actions.device)
+                drawn = self.flow.training_draws(actions.shape, actions.device, draws=flow_draws)
                 noise = drawn[0] if noise is None else noise
                 time = drawn[1] if time is None else time
-            t = time[:, None, None]
+            copies = flow_draws
+            if copies > 1:
+                if noise.shape[:2] != (B, copies) or time.shape != (B, copies):
+                    raise ValueError(
+                        f"{copies} flow draws per sample need noise (B, {copies}, H_a, D_a) and time "
+                        f"(B, {copies}); got {tuple(noise.shape)} and {tuple(time.shape)}"
+                    )
+                actions = actions[:, None]
+            t = time[..., None, None]
             x_t = t * noise + (1.0 - t) * actions
             out[OUT_FLOW_TARGET] = noise - actions
             out[OUT_FLOW_TIME] = time
-            expert_embeds = self.flow.embed(state, x_t, time)
+            if copies == 1:
+                expert_embeds = self.flow.embed(state, x_t, time)
+            else:
+                flat = self.flow.embed(state.repeat_interleave(copies, 0), x_t.flatten(0, 1), time.flatten())
+                expert_embeds = flat.reshape(B, -1, flat.shape[-1])  # (B, K * (1 + H_a), W_e)
         # only [EOP] and the suffix are read from the backbone: the last layer skips the other rows
+        copies = flow_draws if expert_embeds is not None else 1
         prefix_out, suffix_out, expert_out = self._joint(
-            embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None]
+            embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None], expert_copies=copies
         )
         hidden = prefix_out[:, 0]
         out[OUT_DECISION_LOGITS] = F.linear(hidden, self.decision_weight())
         out[OUT_SUFFIX_HIDDEN] = suffix_out
         if expert_out is not None:
-            out[OUT_FLOW_PRED] = self.flow.velocity(expert_out)
+            if copies == 1:
+                out[OUT_FLOW_PRED] = self.flow.velocity(expert_out)
+            else:
+                per_copy = expert_out.reshape(B * copies, -1, expert_out.shape[-1])
+                pred = self.flow.velocity(per_copy)  # (B * K, H_a, D_a)
+                out[OUT_FLOW_PRED] = pred.view(B, copies, *pred.shape[1:])
         return TensorDict(out, batch_size=[B])
 
     # ------------------------------------------------------------------ checkpoints

@@ -7,7 +7,7 @@ prefix_mode: next_step
 reasoner_run: ${root}/${task.id}/onetwovla
 # System One is pi0 with a command: the proprio reaches its action expert only, no reference frame
 model_overrides: {state_token: false, use_reference: false}
-loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true}
+loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true, flow_draws: 1}
 policy:
   method: dual_system
   replan_every: 4
