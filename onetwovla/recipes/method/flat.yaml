@@ -5,8 +5,8 @@ prefix_mode: instruction
 # pi0's layout, whatever the model default: the proprio reaches the action expert only, and no
 # reference frame (pi0 has none; flat's would repeat the current frame)
 model_overrides: {state_token: false, use_reference: false}
-# flow_draws K: K flow-matching draws per sample beside one prefix pass (1, as pi0; 4 helped flat and
-# not OneTwoVLA on Hotpot in equal wall time: docs/results.md, "Several flow draws per sample").
+# flow_draws K: K flow-matching draws per sample beside one prefix pass (1, as pi0; in equal wall
+# time on Hotpot 4 did not help: docs/results.md, "Several flow draws per sample").
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true, flow_draws: 1}
 policy:
   method: flat

@@ -8,8 +8,8 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # measured from the gripper out of the reference rows, and
 # +sample.supervision.history_floor_at_reference=false trains on the full proprio history (the
 # authors' rule); neither helped beyond the spread of training seeds on Hotpot (docs/results.md).
-# flow_draws K: K flow-matching draws per sample beside one prefix pass (1, as pi0; 4 helped flat and
-# not OneTwoVLA on Hotpot in equal wall time: docs/results.md, "Several flow draws per sample").
+# flow_draws K: K flow-matching draws per sample beside one prefix pass (1, as pi0; in equal wall
+# time on Hotpot 4 did not help: docs/results.md, "Several flow draws per sample").
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true, flow_draws: 1}
 # No [BOR] from the outdated R in acting intervals (the appendix's optional rule (e); the authors
 # apply it where their cot.json has an outdated_content, our annotation gives every acting interval
