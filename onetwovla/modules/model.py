@@ -542,6 +542,9 @@ class OneTwoVLA(nn.Module):
             state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner)))
             if noise is not None and noise.ndim == 4:
                 flow_draws = noise.shape[1]
+                if flow_draws == 1:  # one draw given as (B, 1, H_a, D_a): the one-draw layout
+                    noise = noise[:, 0]
+                    time = time[:, 0] if time is not None and time.ndim == 2 else time
             if noise is None or time is None:
                 drawn = self.flow.training_draws(actions.shape, actions.device, draws=flow_draws)
                 noise = drawn[0] if noise is None else noise

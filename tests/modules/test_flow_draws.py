@@ -34,6 +34,16 @@ def test_each_block_predicts_what_it_predicts_alone(model, cfg):
                 torch.testing.assert_close(many[key], one[key], rtol=1e-5, atol=1e-6)
 
 
+def test_one_draw_in_the_draws_layout_is_the_one_draw_pass(model, cfg):
+    td = cfg.fake_batch(2, seed=2)
+    noise, time = _draws(cfg, 2)
+    with torch.no_grad():
+        one = model(td, noise=noise[:, 0], time=time[:, 0])
+        lay = model(td, noise=noise[:, :1], time=time[:, :1])
+    assert lay[OUT_FLOW_PRED].shape == one[OUT_FLOW_PRED].shape
+    torch.testing.assert_close(lay[OUT_FLOW_PRED], one[OUT_FLOW_PRED])
+
+
 def test_blocks_differ_when_draws_differ(model, cfg):
     """The check above is not vacuous: different draws give different predictions."""
     td = cfg.fake_batch(2, seed=2)
