@@ -542,45 +542,36 @@ class OneTwoVLA(nn.Module):
             state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner)))
             if noise is not None and noise.ndim == 4:
                 flow_draws = noise.shape[1]
-                if flow_draws == 1:  # one draw given as (B, 1, H_a, D_a): the one-draw layout
-                    noise = noise[:, 0]
-                    time = time[:, 0] if time is not None and time.ndim == 2 else time
             if noise is None or time is None:
                 drawn = self.flow.training_draws(actions.shape, actions.device, draws=flow_draws)
                 noise = drawn[0] if noise is None else noise
                 time = drawn[1] if time is None else time
-            copies = flow_draws
-            if copies > 1:
-                if noise.shape[:2] != (B, copies) or time.shape != (B, copies):
-                    raise ValueError(
-                        f"{copies} flow draws per sample need noise (B, {copies}, H_a, D_a) and time "
-                        f"(B, {copies}); got {tuple(noise.shape)} and {tuple(time.shape)}"
-                    )
-                actions = actions[:, None]
-            t = time[..., None, None]
-            x_t = t * noise + (1.0 - t) * actions
-            out[OUT_FLOW_TARGET] = noise - actions
-            out[OUT_FLOW_TIME] = time
-            if copies == 1:
-                expert_embeds = self.flow.embed(state, x_t, time)
-            else:
-                flat = self.flow.embed(state.repeat_interleave(copies, 0), x_t.flatten(0, 1), time.flatten())
-                expert_embeds = flat.reshape(B, -1, flat.shape[-1])  # (B, K * (1 + H_a), W_e)
+            single = noise.ndim == 3  # one draw in the (B, H_a, D_a) layout: the outputs keep it
+            if single:
+                noise, time = noise[:, None], time[:, None]
+            if noise.shape[:2] != (B, flow_draws) or time.shape != (B, flow_draws):
+                raise ValueError(
+                    f"{flow_draws} flow draws per sample need noise (B, {flow_draws}, H_a, D_a) and "
+                    f"time (B, {flow_draws}); got {tuple(noise.shape)} and {tuple(time.shape)}"
+                )
+            t = time[..., None, None]  # (B, K, 1, 1)
+            x_t = t * noise + (1.0 - t) * actions[:, None]
+            target = noise - actions[:, None]
+            state_k = state.repeat_interleave(flow_draws, 0)
+            blocks = self.flow.embed(state_k, x_t.flatten(0, 1), time.flatten())
+            expert_embeds = blocks.reshape(B, -1, blocks.shape[-1])  # (B, K * (1 + H_a), W_e)
         # only [EOP] and the suffix are read from the backbone: the last layer skips the other rows
-        copies = flow_draws if expert_embeds is not None else 1
         prefix_out, suffix_out, expert_out = self._joint(
-            embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None], expert_copies=copies
+            embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None], expert_copies=flow_draws
         )
         hidden = prefix_out[:, 0]
         out[OUT_DECISION_LOGITS] = F.linear(hidden, self.decision_weight())
         out[OUT_SUFFIX_HIDDEN] = suffix_out
         if expert_out is not None:
-            if copies == 1:
-                out[OUT_FLOW_PRED] = self.flow.velocity(expert_out)
-            else:
-                per_copy = expert_out.reshape(B * copies, -1, expert_out.shape[-1])
-                pred = self.flow.velocity(per_copy)  # (B * K, H_a, D_a)
-                out[OUT_FLOW_PRED] = pred.view(B, copies, *pred.shape[1:])
+            pred = self.flow.velocity(expert_out.reshape(B * flow_draws, -1, expert_out.shape[-1]))
+            pred = pred.view(B, flow_draws, *pred.shape[1:])  # (B, K, H_a, D_a)
+            for key, value in ((OUT_FLOW_PRED, pred), (OUT_FLOW_TARGET, target), (OUT_FLOW_TIME, time)):
+                out[key] = value[:, 0] if single else value
         return TensorDict(out, batch_size=[B])
 
     # ------------------------------------------------------------------ checkpoints

@@ -40,8 +40,8 @@ def test_one_draw_in_the_draws_layout_is_the_one_draw_pass(model, cfg):
     with torch.no_grad():
         one = model(td, noise=noise[:, 0], time=time[:, 0])
         lay = model(td, noise=noise[:, :1], time=time[:, :1])
-    assert lay[OUT_FLOW_PRED].shape == one[OUT_FLOW_PRED].shape
-    torch.testing.assert_close(lay[OUT_FLOW_PRED], one[OUT_FLOW_PRED])
+    assert lay[OUT_FLOW_PRED].shape == (2, 1, *one[OUT_FLOW_PRED].shape[1:])  # the layout it was given
+    torch.testing.assert_close(lay[OUT_FLOW_PRED][:, 0], one[OUT_FLOW_PRED])
 
 
 def test_blocks_differ_when_draws_differ(model, cfg):
