@@ -12,6 +12,12 @@ every decoded token recomputes the transformer over the whole sequence). Targets
 1.05x flat; cached decoding at least 5x faster than recomputation at 200 tokens.
 
     .venv/bin/python benchmarks/model_latency.py [--repeats 15] [--threads 1] [--obs-mode objects]
+
+``--inference-ab`` instead times the inference calls (``encode_prefix``, ``sample_actions``, 20 decoded
+reasoning tokens) at batch 4 and 1 on the fused inference path (``GemmaModel.fused``, additive
+attention bias, rotary tables once per call) against the module path they replaced (the same
+``mixture_forward`` on the ``nn.Module`` experts with a boolean mask, as training runs it),
+round-robin in one process, and writes ``benchmarks/results/inference_fast.md``.
 """
 
 from __future__ import annotations
@@ -28,6 +34,9 @@ from tensordict import TensorDict
 
 from onetwovla.data import keys
 from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
+from onetwovla.modules.action_expert import euler_integrate
+from onetwovla.modules.backbone import mixture_forward
+from onetwovla.modules.cache import GrowingKV, PrefixCache, ReadOnlyKV, RecordKV
 
 
 def _cpu_name() -> str:
@@ -65,6 +74,113 @@ def _time_interleaved(fns: dict, repeats: int, warmup: int = 2) -> dict[object, 
     return out
 
 
+# ----------------------------------------------------------------- module-path reference (before)
+def reference_encode_prefix(model: OneTwoVLA, td: TensorDict) -> PrefixCache:
+    """``OneTwoVLA.encode_prefix`` on the module experts (the computation before the fused path)."""
+    embeds, pad, last = model.embed_prefix(td)
+    B, L = pad.shape
+    mask = (pad[:, None, :] & pad[:, :, None]) | torch.eye(L, dtype=torch.bool)[None]
+    pos, start = model.positions(pad)
+    rec = RecordKV()
+    (out,) = mixture_forward([model.backbone], [embeds], [pos], mask, rec)
+    hidden = out[torch.arange(B), last]
+    return PrefixCache(torch.stack(rec.k, 1), torch.stack(rec.v, 1), pad, start, hidden, embeds)
+
+
+def reference_sample_actions(model: OneTwoVLA, cache: PrefixCache, state: torch.Tensor, noise: torch.Tensor):
+    """``OneTwoVLA.sample_actions`` (cached) on the module experts."""
+    state_n = model.normalize_state(state.float())
+    B, Ne = state.shape[0], model.flow.num_tokens
+    pos = cache.next_pos[:, None] + torch.arange(Ne)[None]
+    kv = ReadOnlyKV(cache.k, cache.v)
+    mask = torch.cat(
+        [cache.mask[:, None, :].expand(B, Ne, -1), model.flow.block_mask(B, state.device)], dim=2
+    )
+
+    def velocity(x, t):
+        experts, tokens = [model.backbone, model.expert], [None, model.flow.embed(state_n, x, t)]
+        return model.flow.velocity(mixture_forward(experts, tokens, [None, pos], mask, kv)[1])
+
+    return model.unnormalize_action(euler_integrate(velocity, noise, model.config.num_flow_steps))
+
+
+def reference_reasoning(model: OneTwoVLA, cache: PrefixCache, n: int) -> torch.Tensor:
+    """Greedy ``OneTwoVLA.generate_reasoning`` (cached, no stop at [EOS]) on the module backbone."""
+    kv = GrowingKV(cache, n)
+    cur = torch.full((cache.batch_size,), model.config.bor_id, dtype=torch.long)
+    out = []
+    for step in range(n):
+        pos = (cache.next_pos + step)[:, None]
+        mask = kv.key_mask(1)[:, None, :]
+        (h,) = mixture_forward([model.backbone], [model.backbone.embed(cur[:, None])], [pos], mask, kv)
+        kv.advance()
+        cur = model.lm_head(h[:, -1]).argmax(-1)
+        out.append(cur)
+    return torch.stack(out, 1)
+
+
+def _ab_rows(model: OneTwoVLA, batch_size: int, repeats: int, n_reason: int = 20) -> list[tuple]:
+    """Table rows of the three inference calls at one batch size, after vs before."""
+    from bench_common import fmt_ms, fmt_ratio, time_rounds
+
+    cfg = model.config
+    td = cfg.fake_batch(batch_size, prefix_len=12, suffix_len=3, seed=0)
+    state = td[keys.STATE]
+    noise = torch.randn(batch_size, cfg.action_horizon, cfg.action_dim)
+    cache, ref_cache = model.encode_prefix(td), reference_encode_prefix(model, td)
+    calls = {
+        "encode_prefix": (lambda: model.encode_prefix(td).k, lambda: reference_encode_prefix(model, td).k),
+        "sample_actions": (
+            lambda: model.sample_actions(cache, state, noise=noise),
+            lambda: reference_sample_actions(model, ref_cache, state, noise),
+        ),
+        f"reasoning ({n_reason} tokens)": (
+            lambda: model.generate_reasoning(cache, n_reason, stop_at_eos=False).tokens,
+            lambda: reference_reasoning(model, ref_cache, n_reason),
+        ),
+    }
+    rows = []
+    for name, (after, before) in calls.items():  # round-robin per call
+        t = time_rounds({"after": after, "before": before}, repeats, warmup=2)
+        diff = (after().float() - before().float()).abs().max().item()
+        rows.append(
+            (
+                name,
+                batch_size,
+                fmt_ms(t["before"]),
+                fmt_ms(t["after"]),
+                fmt_ratio(t["before"], t["after"]),
+                f"{diff:.1e}",
+            )
+        )
+    return rows
+
+
+@torch.no_grad()
+def inference_ab(args: argparse.Namespace) -> None:
+    from bench_common import Report, header_lines
+
+    cfg = OneTwoVLAConfig.tiny(num_flow_steps=args.flow_steps)
+    model = OneTwoVLA(cfg).eval()
+    for p in model.parameters():  # a non-trivial model: norm weights away from zero too
+        p.add_(0.05 * torch.randn_like(p))
+    report = Report("inference_fast")
+    report.add(*header_lines("OneTwoVLA inference: fused path vs module path"))
+    report.add(
+        f"- model: tiny, {model.num_parameters() / 1e6:.2f} M params; expert width {cfg.expert.width}, depth "
+        f"{cfg.expert.depth}, {cfg.expert.num_heads} heads / {cfg.expert.num_kv_heads} KV head; "
+        f"{cfg.num_flow_steps} Euler steps over {1 + cfg.action_horizon} action-expert tokens; "
+        f"prefix {cfg.num_obs_tokens} observation + 12 text tokens",
+        f"- {args.repeats} rounds round-robin (alternating order); median (q25-q75) ms; speed-up = paired "
+        "per-round ratio before / after, median (IQR); max abs diff = largest output difference "
+        "(keys of layer-stacked prefix cache, actions, token ids)",
+    )
+    rows = [row for batch_size in (4, 1) for row in _ab_rows(model, batch_size, args.repeats)]
+    report.table(["call", "batch", "before ms", "after ms", "speed-up", "max abs diff"], rows)
+    report.add(f"- load average {os.getloadavg()[0]:.2f} (1 min) at end; the CPUs are shared")
+    report.write()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(
@@ -73,9 +189,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--obs-mode", default="objects", choices=["objects", "pixels", "both"])
     parser.add_argument("--flow-steps", type=int, default=10)
+    parser.add_argument(
+        "--inference-ab", action="store_true", help="fused vs module inference path (see the docstring)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.inference_ab:
+        inference_ab(args)
+        return
 
     cfg = OneTwoVLAConfig.tiny(obs_mode=args.obs_mode, max_prefix_len=256, num_flow_steps=args.flow_steps)
     model = OneTwoVLA(cfg).eval()

@@ -51,13 +51,18 @@ class FlowMatchingHead(nn.Module):
 
     def embed(self, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
         """Normalised state (B, T_s, D_s), noisy actions (B, H_a, D_a), time (B,) -> (B, 1 + H_a, W_e)"""
-        B = state.shape[0]
-        state_tok = self.state_proj(state.reshape(B, -1))[:, None]  # (B, 1, W_e)
+        return torch.cat([self.state_tokens(state), self.action_tokens(x_t, t)], dim=1)
+
+    def state_tokens(self, state: Tensor) -> Tensor:
+        """Normalised state (B, T_s, D_s) -> the state token (B, 1, W_e)."""
+        return self.state_proj(state.reshape(state.shape[0], -1))[:, None]
+
+    def action_tokens(self, x_t: Tensor, t: Tensor) -> Tensor:
+        """Noisy actions (B, H_a, D_a) at flow time (B,) -> action tokens (B, H_a, W_e)."""
         act = self.action_in_proj(x_t)  # (B, H_a, W_e)
         temb = sinusoidal_time_embedding(t, act.shape[-1], self.cfg.time_min_period, self.cfg.time_max_period)
         temb = temb.to(act.dtype)[:, None].expand_as(act)
-        act = self.action_time_mlp_out(F.silu(self.action_time_mlp_in(torch.cat([act, temb], dim=-1))))
-        return torch.cat([state_tok, act], dim=1)
+        return self.action_time_mlp_out(F.silu(self.action_time_mlp_in(torch.cat([act, temb], dim=-1))))
 
     def velocity(self, expert_out: Tensor) -> Tensor:
         """Expert outputs (B, 1 + H_a, W_e) -> predicted velocity (B, H_a, D_a)."""

@@ -38,7 +38,7 @@ from torch import Tensor, nn
 
 from onetwovla.data import keys
 from onetwovla.modules.action_expert import FlowMatchingHead, euler_integrate
-from onetwovla.modules.backbone import GemmaModel, mixture_forward
+from onetwovla.modules.backbone import GemmaModel, attention_bias, mixture_forward, rope_cos_sin
 from onetwovla.modules.cache import GrowingKV, PrefixCache, ReadOnlyKV, RecordKV
 from onetwovla.modules.config import OneTwoVLAConfig
 from onetwovla.modules.objects import ObjectEncoder
@@ -365,14 +365,15 @@ class OneTwoVLA(nn.Module):
         return out_b[:, :Np], (out_b[:, Np:] if Ns else None), out_e
 
     # ------------------------------------------------------------------ inference API
+    @torch.no_grad()
     def encode_prefix(self, td: TensorDictBase) -> PrefixCache:
-        """Encode observations + prefix text once (Algorithm 1) and return the KV cache."""
+        """Encode observations + prefix text once (Algorithm 1) and return the KV cache (no autograd)."""
         embeds, pad, last = self.embed_prefix(td)
         B, L = pad.shape
         mask = (pad[:, None, :] & pad[:, :, None]) | torch.eye(L, dtype=torch.bool, device=pad.device)[None]
         pos, start = self.positions(pad)
         rec = RecordKV()
-        (out,) = mixture_forward([self.backbone], [embeds], [pos], mask, rec)
+        (out,) = mixture_forward([self.backbone.fused()], [embeds], [pos], attention_bias(mask), rec)
         hidden = out[torch.arange(B, device=out.device), last]
         return PrefixCache(
             k=torch.stack(rec.k, dim=1),
@@ -418,11 +419,12 @@ class OneTwoVLA(nn.Module):
         cur = torch.full((B,), c.bor_id, dtype=torch.long, device=dev)
         fed = cur[:, None]
         kv = GrowingKV(cache, max_new_tokens) if use_cache else None
+        backbone = self.backbone.fused()
         for step in range(max_new_tokens):
             if use_cache:
                 pos = (cache.next_pos + step)[:, None]
-                mask = kv.key_mask(1)[:, None, :]  # (B, 1, L + step + 1)
-                (h,) = mixture_forward([self.backbone], [self.backbone.embed(cur[:, None])], [pos], mask, kv)
+                mask = attention_bias(kv.key_mask(1)[:, None, :])  # (B, 1, L + step + 1)
+                (h,) = mixture_forward([backbone], [self.backbone.embed(cur[:, None])], [pos], mask, kv)
                 kv.advance()
                 h = h[:, -1]
             else:
@@ -476,19 +478,18 @@ class OneTwoVLA(nn.Module):
         elif tuple(noise.shape) != shape:
             raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
         Ne = self.flow.num_tokens
-        pos = cache.next_pos[:, None] + torch.arange(Ne, device=dev)[None]
-        if use_cache:
+        if use_cache:  # everything but the noisy actions is the same at every step: built once
             kv = ReadOnlyKV(cache.k, cache.v)
             mask = torch.cat([cache.mask[:, None, :].expand(B, Ne, -1), self.flow.block_mask(B, dev)], dim=2)
+            bias = attention_bias(mask)
+            pos = cache.next_pos[:, None] + torch.arange(Ne, device=dev)[None]
+            tables = rope_cos_sin(pos, self.config.expert.head_dim)
+            experts = [self.backbone, self.expert.fused()]  # the backbone has no tokens here
+            state_tok = self.flow.state_tokens(state_n)
 
             def velocity(x: Tensor, t: Tensor) -> Tensor:
-                _, e = mixture_forward(
-                    [self.backbone, self.expert],
-                    [None, self.flow.embed(state_n, x, t)],
-                    [None, pos],
-                    mask,
-                    kv,
-                )
+                tokens = torch.cat([state_tok, self.flow.action_tokens(x, t)], dim=1)
+                _, e = mixture_forward(experts, [None, tokens], [None, tables], bias, kv)
                 return self.flow.velocity(e)
         else:
 
