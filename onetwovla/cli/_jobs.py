@@ -101,9 +101,10 @@ def _stop(procs: Sequence[subprocess.Popen], grace_s: float = 30.0) -> None:
             p.wait()
 
 
-def collect_cmd(task: Mapping, episodes: int, workers: int) -> list[str]:
-    """``onetwovla-collect`` for a task recipe (its ``collect`` options: seed, failures, ...)."""
-    opts = []
+def collect_cmd(task: Mapping, episodes: int, workers: int, cameras: bool = True) -> list[str]:
+    """``onetwovla-collect`` for a task recipe (its ``collect`` options: seed, failures, ...);
+    ``cameras=False`` stores no camera frames (for object-token models)."""
+    opts = [] if cameras else ["cameras=false"]
     for k, v in task["collect"].items():
         if k == "episodes":
             continue
@@ -151,34 +152,63 @@ def job_train_budget(
     train_minutes: float,
     job_minutes: float | None,
     elapsed_s: float,
-    collect_s: float,
-    eval_ratio: float = 2.5,
+    eval_reserve_s: float,
     overhead_s: float = 80.0,
     floor_s: float = 60.0,
 ) -> tuple[float, bool]:
     """The wall-time budget of each training run when the whole job has to end within
     ``job_minutes``: ``(budget_s, floored)``.
 
-    What is left of the job after ``elapsed_s`` (collection included) goes to training, less an
-    evaluation reserve of ``eval_ratio`` times the collection's wall time (evaluation steps the same
-    simulator, with the model in the loop: a Hotpot main job whose OneTwoVLA failed 17 of its 20
-    episodes, most of them to the 400-step limit, evaluated in 2.4x its collection's time, on a
-    2-core Xeon) and ``overhead_s`` for the trainers' start-up, their last steps past the budget
-    and the report (71 s in that job). The budget never exceeds ``train_minutes`` (a fast
-    machine trains as long as without the bound) and never falls below ``floor_s`` (or the cap, if
-    smaller); ``floored`` says the bound could not be kept. ``job_minutes=None``: ``train_minutes``
-    as given."""
+    What is left of the job after ``elapsed_s`` (collection included) goes to training, less the
+    evaluation's reserve ``eval_reserve_s`` (:func:`eval_reserve_s`) and ``overhead_s`` for the
+    trainers' start-up, their last steps past the budget and the report. The budget never exceeds
+    ``train_minutes`` (a fast machine trains as long as without the bound) and never falls below
+    ``floor_s`` (or the cap, if smaller); ``floored`` says the bound could not be kept.
+    ``job_minutes=None``: ``train_minutes`` as given."""
     cap = float(train_minutes) * 60
     if job_minutes is None:
         return cap, False
-    if float(job_minutes) <= 0 or eval_ratio < 0 or overhead_s < 0:
+    if float(job_minutes) <= 0 or eval_reserve_s < 0 or overhead_s < 0:
         raise ValueError(
-            f"job_minutes must be positive and eval_ratio, overhead_s non-negative "
-            f"(got job_minutes={job_minutes!r}, eval_ratio={eval_ratio!r}, overhead_s={overhead_s!r})"
+            f"job_minutes must be positive and eval_reserve_s, overhead_s non-negative (got "
+            f"job_minutes={job_minutes!r}, eval_reserve_s={eval_reserve_s!r}, overhead_s={overhead_s!r})"
         )
-    left = float(job_minutes) * 60 - elapsed_s - eval_ratio * collect_s - overhead_s
+    left = float(job_minutes) * 60 - elapsed_s - eval_reserve_s - overhead_s
     floor = min(cap, floor_s)
     return max(floor, min(cap, left)), left < floor
+
+
+def expert_step_seconds(task: str, episodes: int = 2, seed: int = 0) -> float:
+    """Wall seconds per simulated step of ``task``'s scripted expert here (no cameras rendered,
+    one thread): a measure of this machine's single-core speed, taken in about a second."""
+    import gymnasium as gym
+    import torch
+
+    import onetwovla.envs
+    from onetwovla.envs.rollout import run_expert
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    env = gym.make(onetwovla.envs.env_id(task), render_cameras=False)
+    try:
+        run_expert(env, seed=seed)  # warm-up: first-call costs are not the machine's speed
+        t0, steps = time.perf_counter(), 0
+        for k in range(episodes):
+            steps += len(run_expert(env, seed=seed + 1 + k).arrays["action"])
+        return (time.perf_counter() - t0) / max(1, steps)
+    finally:
+        env.close()
+        torch.set_num_threads(threads)
+
+
+def eval_reserve_s(ratio: float, step_s: float, episodes: int, max_steps: int, rounds: int = 1) -> float:
+    """The evaluation's reserve: ``episodes`` episodes of at most ``max_steps`` steps each (every
+    one failing to its limit, the slow case), ``rounds`` evaluations one after another, each env
+    step with the policy in the loop costing ``ratio`` times a scripted-expert step (``step_s``,
+    :func:`expert_step_seconds`)."""
+    if ratio < 0 or step_s < 0:
+        raise ValueError(f"ratio ({ratio!r}) and step_s ({step_s!r}) must be non-negative")
+    return float(ratio) * float(step_s) * int(episodes) * int(max_steps) * int(rounds)
 
 
 def train_cmd(

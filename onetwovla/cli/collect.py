@@ -17,7 +17,13 @@ a LeRobot dataset (paper Sec. 3.2; the simulated stand-in for teleoperated data 
 * deterministic from ``seed``: episode ``i`` draws its variant and env seeds from ``(seed, i)``,
   so the same command writes the same dataset, and a killed run resumes where its last commit
   ended (``DemoWriter``), producing the same episodes it would have without the interruption;
-* ``workers`` > 1 rolls out in parallel processes; episodes are written in order.
+* ``workers`` > 1 rolls out in parallel processes; episodes are written in order;
+* ``cameras=false`` stores no camera frames (the env renders none): a dataset for object-token
+  models only, collected several times faster (the main job's default in object mode).
+
+The summary printed at the end gives ``rollout_s_per_step``: the workers' wall time per simulated
+step (failed attempts included), a measure of this machine's speed that the main job sizes its
+evaluation reserve by.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import json
 import logging
 import multiprocessing as mp
 import os
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,6 +63,7 @@ class CollectConfig:
     workers: int = 1
     commit_every: int = 10  # episodes between durable commits
     use_videos: bool = False  # store camera frames as AV1 videos instead of PNG images
+    cameras: bool = True  # store camera frames (false: none rendered; object-token models only)
     max_attempts: int = 5  # rollouts tried per episode before giving up (unsuccessful ones are skipped)
     noise: float = 0.0015  # expert action noise (m per step)
     env: dict[str, Any] = field(default_factory=dict)  # extra env constructor kwargs
@@ -156,33 +164,31 @@ def _rollout(job: tuple) -> dict:
     from onetwovla.envs.rollout import run_expert
 
     torch.set_num_threads(1)
+    t0 = time.perf_counter()
     cfg, index = job
     kw, seeds = episode_variant(cfg["task"], cfg["seed"], index, cfg["failures"], cfg["interaction"])
     kwargs = {**cfg["env"], **kw, "image_size": cfg["image_size"], "num_objects": cfg["num_objects"]}
+    if not cfg["cameras"]:
+        kwargs["render_cameras"] = False
     key = json.dumps(kwargs, sort_keys=True)
     if key not in _ENVS:
         _ENVS[key] = gym.make(onetwovla.envs.env_id(cfg["task"]), **kwargs)
     env = _ENVS[key]
+    out = {"index": index, "arrays": None, "annotation": None, "seed": None, "variant": kw, "steps": 0}
     for attempt, s in enumerate(seeds[: cfg["max_attempts"]]):
         demo = run_expert(env, seed=s, noise=cfg["noise"])
+        out["steps"] += len(demo.arrays["action"])
+        out["attempt"] = attempt
         if demo.success:
-            ann = annotate(demo, episode=index)
-            return {
-                "index": index,
-                "arrays": demo.arrays,
-                "annotation": ann,
-                "seed": s,
-                "attempt": attempt,
-                "variant": kw,
-            }
-    return {
-        "index": index,
-        "arrays": None,
-        "annotation": None,
-        "seed": None,
-        "attempt": cfg["max_attempts"],
-        "variant": kw,
-    }
+            arrays = demo.arrays
+            if not cfg["cameras"]:  # blank frames: not worth sending to the writer
+                arrays = {k: v for k, v in arrays.items() if not k.startswith("images")}
+            out.update(arrays=arrays, annotation=annotate(demo, episode=index), seed=s)
+            break
+    else:
+        out["attempt"] = cfg["max_attempts"]
+    out["rollout_s"] = time.perf_counter() - t0
+    return out
 
 
 def collect(cfg: CollectConfig) -> dict:
@@ -190,6 +196,7 @@ def collect(cfg: CollectConfig) -> dict:
     from tqdm import tqdm
 
     import onetwovla.envs
+    from onetwovla.data import keys
     from onetwovla.data.storage import DemoWriter, demo_features
     from onetwovla.envs.base import OBJECT_DIM, PROPRIO_DIM
 
@@ -208,7 +215,8 @@ def collect(cfg: CollectConfig) -> dict:
     settings["env"] = dict(settings["env"])
     marker = root / "collect.json"
     if marker.exists():
-        old = json.loads(marker.read_text())
+        # datasets collected before the cameras option had their frames
+        old = {"cameras": True, **json.loads(marker.read_text())}
         if old != settings:
             raise ValueError(
                 f"{root} was collected with other settings {old}; resuming needs the same ones "
@@ -220,6 +228,7 @@ def collect(cfg: CollectConfig) -> dict:
         action_dim=7,
         max_objects=cfg.num_objects,
         object_dim=OBJECT_DIM,
+        cameras=keys.CAMERAS if cfg.cameras else (),
         use_videos=cfg.use_videos,
     )
     writer = DemoWriter.open_or_create(
@@ -231,6 +240,7 @@ def collect(cfg: CollectConfig) -> dict:
     job_cfg = {**settings, "max_attempts": cfg.max_attempts}
     skipped = 0
     frames = 0
+    rollout_s, steps = 0.0, 0
     try:
         jobs = [(job_cfg, i) for i in todo]
         if cfg.workers > 1 and len(todo) > 1:
@@ -243,6 +253,8 @@ def collect(cfg: CollectConfig) -> dict:
         with tqdm(total=len(todo), desc=f"collect {cfg.task}", unit="ep", initial=0) as bar:
             for res in results:
                 bar.update(1)
+                rollout_s += res["rollout_s"]
+                steps += res["steps"]
                 if res["arrays"] is None:
                     skipped += 1
                     log.warning(
@@ -264,6 +276,7 @@ def collect(cfg: CollectConfig) -> dict:
         "new_episodes": len(todo) - skipped,
         "skipped": skipped,
         "new_frames": frames,
+        "rollout_s_per_step": rollout_s / steps if steps else None,
     }
 
 

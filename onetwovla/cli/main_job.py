@@ -9,12 +9,14 @@
    ``train_minutes`` of wall time by measuring its own speed (``train.time_budget_s``), or
    ``train_steps`` fixed steps (the same models on any machine). With ``job_minutes`` (19 by
    default) a slow machine trains less: the budget is what is left of the job after collection,
-   less an evaluation reserve of ``eval_reserve`` times the collection's time;
+   less an evaluation reserve: every held-out episode run to its step limit, each step costing
+   ``eval_reserve`` times a scripted-expert step timed here after the collection;
 3. ``onetwovla-eval`` for each method on held-out seeds (collection seeds excluded);
 4. one report (``report.json``, ``report.md``, plots) and the mp4 rollouts.
 
 Models read object tokens (one token per object row of the simulator), the observation mode that
-learns within minutes on two cores; ``model_size=tiny_pixels`` runs the same on pixels.
+learns within minutes on two cores, and the demonstrations are then stored without camera frames
+(``collect.cameras``); ``model_size=tiny_pixels`` runs the same on pixels, with the frames.
 Every step resumes if the job is started again with the same arguments.
 """
 
@@ -29,7 +31,16 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, job_train_budget, run_jobs, train_cmd, train_sizing
+from onetwovla.cli._jobs import (
+    collect_cmd,
+    eval_cmd,
+    eval_reserve_s,
+    expert_step_seconds,
+    job_train_budget,
+    run_jobs,
+    train_cmd,
+    train_sizing,
+)
 
 log = logging.getLogger(__name__)
 
@@ -59,25 +70,38 @@ def _main(cfg: DictConfig) -> None:
 
     # 1. demonstrations
     dataset = Path(task.dataset)
-    collect = collect_cmd(task, cfg.collect.episodes, cfg.collect.workers)
-    print(f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}", flush=True)
+    cameras = _store_cameras(cfg.collect.cameras, cfg.model_size)
+    collect = collect_cmd(task, cfg.collect.episodes, cfg.collect.workers, cameras=cameras)
+    print(
+        f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}"
+        + ("" if cameras else " (object rows, no camera frames)"),
+        flush=True,
+    )
     timings["collect_s"] = run_jobs([collect], [root / "logs" / "collect.log"], 1, "collection")
     print(f"      done in {timings['collect_s']:.0f} s", flush=True)
     if bounded:
-        # what the job bound leaves for training, with a reserve for evaluation scaled by how fast
-        # this machine collected (a slow machine trains less rather than overrunning the bound)
+        # what the job bound leaves for training, less a reserve for evaluation scaled by how fast
+        # this machine runs (a slow machine trains less rather than overrunning the bound)
+        import gymnasium as gym
+
+        from onetwovla.envs import env_id
+
+        timings["expert_step_s"] = expert_step_seconds(task.name)
+        max_steps = int(gym.spec(env_id(task.name)).max_episode_steps)
+        rounds = 1 if cfg.parallel else len(cfg.methods)
+        reserve = eval_reserve_s(
+            cfg.eval_reserve, timings["expert_step_s"], cfg.eval.episodes, max_steps, rounds
+        )
         budget, floored = job_train_budget(
-            cfg.train_minutes,
-            cfg.job_minutes,
-            time.perf_counter() - t_start,
-            timings["collect_s"],
-            cfg.eval_reserve,
+            cfg.train_minutes, cfg.job_minutes, time.perf_counter() - t_start, reserve
         )
         size = f"{budget / 60:.1f} min"
         print(
             f"      training sized to {size} each: what the job's {cfg.job_minutes} min leave after the "
-            f"collection and an evaluation reserve of {cfg.eval_reserve:g}x its time, at most "
-            f"{cfg.train_minutes} min" + ("; this machine is too slow to keep the bound" if floored else ""),
+            f"collection and an evaluation reserve of {reserve:.0f} s ({cfg.eval.episodes} episodes of up "
+            f"to {max_steps} steps at {cfg.eval_reserve:g}x an expert step's "
+            f"{1e3 * timings['expert_step_s']:.2f} ms), at most {cfg.train_minutes} min"
+            + ("; this machine is too slow to keep the bound" if floored else ""),
             flush=True,
         )
 
@@ -143,8 +167,27 @@ def _main(cfg: DictConfig) -> None:
         f"time: collect {timings['collect_s']:.0f} s, train {timings['train_s']:.0f} s, "
         f"eval {timings['eval_s']:.0f} s, total {timings['total_s'] / 60:.1f} min"
     )
+    if "expert_step_s" in timings:  # what the evaluation cost against its reserve's assumption
+        steps = max(sum(r.steps for rs in episodes[m].values() for r in rs) for m in cfg.methods)
+        per_step = timings["eval_s"] / max(1, steps * (1 if cfg.parallel else len(cfg.methods)))
+        print(
+            f"evaluation: {steps} env steps per method, {1e3 * per_step:.1f} ms each, "
+            f"{per_step / timings['expert_step_s']:.1f}x an expert step (the reserve assumed "
+            f"{cfg.eval_reserve:g}x)"
+        )
     print("report: " + ", ".join(str(p) for p in paths.values()))
     print("videos:\n  " + "\n  ".join(videos))
+
+
+def _store_cameras(option, model_size: str) -> bool:
+    """``collect.cameras``: true, false, or ``auto`` (only when the model reads pixels)."""
+    if isinstance(option, bool):
+        return option
+    if str(option) != "auto":
+        raise ValueError(f"collect.cameras must be true, false or auto, got {option!r}")
+    from onetwovla.train.recipe import reads_pixels
+
+    return reads_pixels(model_size)
 
 
 def main() -> None:

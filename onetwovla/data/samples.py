@@ -50,12 +50,14 @@ STAT_NAMES = ("mean", "std", "min", "max", "q01", "q99")
 # ---------------------------------------------------------------------- sources
 @dataclass
 class FrameSource:
-    """Frames of one dataset: ``images`` (N, C, H, W, 3) uint8 in ``keys.CAMERAS`` order, ``objects``
-    (N, K, D_obj) or None, ``proprio`` (N, D_s) / ``action`` (N, D_a) or None (vision-language),
-    ``annotations`` one per episode, ``bounds`` (E, 2) ``[start, end)`` rows of each episode."""
+    """Frames of one dataset: ``images`` (N, C, H, W, 3) uint8 in ``keys.CAMERAS`` order or None
+    (no camera frames: a dataset collected without cameras, or read for object tokens only),
+    ``objects`` (N, K, D_obj) or None, ``proprio`` (N, D_s) / ``action`` (N, D_a) or None
+    (vision-language), ``annotations`` one per episode, ``bounds`` (E, 2) ``[start, end)`` rows of
+    each episode."""
 
     name: str
-    images: np.ndarray
+    images: np.ndarray | None
     annotations: list[EpisodeAnnotation]
     bounds: np.ndarray
     objects: np.ndarray | None = None
@@ -63,13 +65,17 @@ class FrameSource:
     action: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        n = len(self.images)
-        if self.images.ndim != 5 or self.images.shape[-1] != 3:
+        if self.images is not None and (self.images.ndim != 5 or self.images.shape[-1] != 3):
             raise ValueError(f"source {self.name}: images must be (N, C, H, W, 3), got {self.images.shape}")
-        for attr in ("objects", "proprio", "action"):
-            arr = getattr(self, attr)
-            if arr is not None and len(arr) != n:
-                raise ValueError(f"source {self.name}: {attr} has {len(arr)} rows, images {n}")
+        given = [(a, getattr(self, a)) for a in ("images", "objects", "proprio", "action")]
+        given = [(a, arr) for a, arr in given if arr is not None]
+        if not given:
+            raise ValueError(f"source {self.name}: no frames (neither images, object rows nor proprio)")
+        first, n = given[0][0], len(given[0][1])
+        for attr, arr in given[1:]:
+            if len(arr) != n:
+                raise ValueError(f"source {self.name}: {attr} has {len(arr)} rows, {first} {n}")
+        self._num_frames = n
         if len(self.annotations) != len(self.bounds):
             raise ValueError(
                 f"source {self.name}: {len(self.annotations)} annotations for {len(self.bounds)} episodes"
@@ -84,7 +90,7 @@ class FrameSource:
                 raise ValueError(f"source {self.name}: robot episode {ann.episode} needs proprio and action")
 
     def __len__(self) -> int:
-        return len(self.images)
+        return self._num_frames
 
     @property
     def vision_language(self) -> np.ndarray:
@@ -104,7 +110,7 @@ class FrameSource:
 
         return FrameSource(
             name or self.name,
-            np.asarray(self.images)[rows],
+            sel(self.images),
             [self.annotations[e] for e in episodes],
             bounds,
             sel(self.objects),
@@ -113,17 +119,24 @@ class FrameSource:
         )
 
     @classmethod
-    def from_dataset(cls, dataset: DemoDataset | str | os.PathLike, name: str | None = None) -> FrameSource:
-        """All episodes of a demonstration folder (``onetwovla.data.storage``)."""
+    def from_dataset(
+        cls, dataset: DemoDataset | str | os.PathLike, name: str | None = None, images: bool = True
+    ) -> FrameSource:
+        """All episodes of a demonstration folder (``onetwovla.data.storage``). ``images=False``
+        leaves the camera frames out (object-token models read none; they are not decoded); a
+        dataset collected without cameras has none either way."""
         ds = dataset if isinstance(dataset, DemoDataset) else DemoDataset(dataset)
-        a = ds.arrays()
-        missing = [c for c in keys.CAMERAS if c not in ds.cameras]
-        if missing:
-            raise ValueError(f"{ds.root}: cameras {missing} missing (have {ds.cameras})")
-        images = np.stack([np.asarray(a[f"images.{c}"]) for c in keys.CAMERAS], axis=1)
+        images = images and bool(ds.cameras)
+        a = ds.arrays(images=images)
+        frames = None
+        if images:
+            missing = [c for c in keys.CAMERAS if c not in ds.cameras]
+            if missing:
+                raise ValueError(f"{ds.root}: cameras {missing} missing (have {ds.cameras})")
+            frames = np.stack([np.asarray(a[f"images.{c}"]) for c in keys.CAMERAS], axis=1)
         return cls(
             name=name or str(ds.root),
-            images=images,
+            images=frames,
             annotations=ds.annotations,
             bounds=ds.episode_bounds(),
             objects=np.asarray(a["objects"]) if "objects" in a else None,
@@ -139,8 +152,8 @@ class FrameSource:
         annotations: Sequence[EpisodeAnnotation],
     ) -> FrameSource:
         """From per-episode arrays (``images`` (T, C, H, W, 3), ``objects``, ``proprio``, ``action``);
-        vision-language episodes may leave out ``proprio`` and ``action``."""
-        lengths = [len(e["images"]) for e in episodes]
+        vision-language episodes may leave out ``proprio`` and ``action``, robot episodes ``images``."""
+        lengths = [len(e["images"] if e.get("images") is not None else e["proprio"]) for e in episodes]
         bounds = np.stack([np.cumsum([0, *lengths[:-1]]), np.cumsum(lengths)], axis=1)
 
         def cat(key: str) -> np.ndarray | None:
@@ -350,8 +363,10 @@ class TrainingSampler:
         self.cfg = cfg = cfg or SampleConfig()
         self.tokenizer = tokenizer
         self.sources = list(sources)
-        shapes = {s.images.shape[1:] for s in self.sources}
-        if len(shapes) != 1:
+        # batches carry camera frames when every source has them (object-token models read none)
+        self.has_images = all(s.images is not None for s in self.sources)
+        shapes = {s.images.shape[1:] for s in self.sources if self.has_images}
+        if len(shapes) > 1:
             per = {s.name: tuple(s.images.shape[1:]) for s in self.sources}
             raise ValueError(f"sources disagree on image shape (C, H, W, 3): {per}")
         robot = [s for s in self.sources if s.proprio is not None]
@@ -431,7 +446,6 @@ class TrainingSampler:
     # ------------------------------------------------------------------ storage content
     def _frames_td(self, src: FrameSource) -> TensorDict:
         n = len(src)
-        images = torch.from_numpy(np.ascontiguousarray(np.asarray(src.images).transpose(0, 1, 4, 2, 3)))
         objects = torch.zeros((n, self.max_objects, self.object_dim), dtype=torch.float32)
         if src.objects is not None and self.max_objects:
             k = min(self.max_objects, src.objects.shape[1])
@@ -441,9 +455,12 @@ class TrainingSampler:
         if src.proprio is not None:
             proprio[:] = torch.from_numpy(np.array(src.proprio, dtype=np.float32))
             action[:] = torch.from_numpy(np.array(src.action, dtype=np.float32))
-        return TensorDict(
-            {"images": images, "objects": objects, "proprio": proprio, "action": action}, batch_size=[n]
-        )
+        frames = {"objects": objects, "proprio": proprio, "action": action}
+        if self.has_images:
+            frames["images"] = torch.from_numpy(
+                np.ascontiguousarray(np.asarray(src.images).transpose(0, 1, 4, 2, 3))
+            )
+        return TensorDict(frames, batch_size=[n])
 
     def __len__(self) -> int:
         return len(self.buffer)
@@ -558,7 +575,6 @@ class TrainingSampler:
 
         st = self._store
         t_img = torch.from_numpy(np.concatenate([rows, ref_rows]))
-        images = torch.index_select(st["images"], 0, t_img)
         objects = torch.index_select(st["objects"], 0, t_img)
         state = torch.index_select(st["proprio"], 0, torch.from_numpy(hist.reshape(-1))).view(
             b, len(offsets), -1
@@ -578,10 +594,8 @@ class TrainingSampler:
             prefix, prefix_mask = prefix[:, :lp], prefix_mask[:, :lp]
             suffix, suffix_mask, reason_mask = suffix[:, :ls], suffix_mask[:, :ls], reason_mask[:, :ls]
 
-        return TensorDict(
+        out = TensorDict(
             {
-                keys.IMAGES: images[:b],
-                keys.REF_IMAGES: images[b:],
                 keys.OBJECTS: objects[:b],
                 keys.REF_OBJECTS: objects[b:],
                 keys.STATE: state,
@@ -604,3 +618,7 @@ class TrainingSampler:
             },
             batch_size=[b],
         )
+        if self.has_images:
+            images = torch.index_select(st["images"], 0, t_img)
+            out[keys.IMAGES], out[keys.REF_IMAGES] = images[:b], images[b:]
+        return out

@@ -569,6 +569,7 @@ class DemoDataset:
         self._cache_enabled = cache
         self._cache_dir = Path(cache_dir) if cache_dir is not None else self.root / OURS / "cache"
         self._arrays: dict[str, np.ndarray] | None = None
+        self._arrays_complete = False  # False: decoded without the camera frames
         self._tasks: list[str] | None = None
         ann_path = self.root / ANNOTATIONS
         self._annotations = (
@@ -591,29 +592,34 @@ class DemoDataset:
             h.update(json.dumps(self.commit["files"], sort_keys=True).encode())
         return h.hexdigest()[:16]
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def arrays(self, images: bool = True) -> dict[str, np.ndarray]:
         """All frames concatenated: ``images.<camera>`` (N, H, W, 3) uint8, ``proprio``, ``action``,
-        ``objects`` (if stored), ``episode_index``, ``frame_index``, ``task_index`` (N,) int64."""
-        if self._arrays is not None:
+        ``objects`` (if stored), ``episode_index``, ``frame_index``, ``task_index`` (N,) int64.
+
+        ``images=False`` may leave the camera frames out: a first read then decodes only the other
+        columns (no cache is written; a cache already on disk is memory-mapped, frames included)."""
+        if self._arrays is not None and (self._arrays_complete or not images):
             return self._arrays
         cdir = self._cache_dir / self._key()
         if self._cache_enabled and (cdir / "done").exists():
             self._arrays = {p.stem: np.load(p, mmap_mode="r") for p in cdir.glob("*.npy")}
-        else:
-            arrays = self._decode()
-            if self._cache_enabled:
-                cdir.parent.mkdir(parents=True, exist_ok=True)
-                tmp = Path(tempfile.mkdtemp(dir=cdir.parent, prefix=".tmp-"))
-                for k, v in arrays.items():
-                    np.save(tmp / f"{k}.npy", v)
-                (tmp / "done").write_text("")
-                if cdir.exists():
-                    shutil.rmtree(cdir)
-                os.replace(tmp, cdir)
-            self._arrays = arrays
+            self._arrays_complete = True
+            return self._arrays
+        complete = images or not self.cameras
+        arrays = self._decode(images=complete)
+        if self._cache_enabled and complete:
+            cdir.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(dir=cdir.parent, prefix=".tmp-"))
+            for k, v in arrays.items():
+                np.save(tmp / f"{k}.npy", v)
+            (tmp / "done").write_text("")
+            if cdir.exists():
+                shutil.rmtree(cdir)
+            os.replace(tmp, cdir)
+        self._arrays, self._arrays_complete = arrays, complete
         return self._arrays
 
-    def _decode(self) -> dict[str, np.ndarray]:
+    def _decode(self, images: bool = True) -> dict[str, np.ndarray]:
         import pyarrow.parquet as pq
         from PIL import Image
 
@@ -622,8 +628,9 @@ class DemoDataset:
             raise FileNotFoundError(f"{self.root}: no data parquet files")
         cols: dict[str, list] = {}
         video_cams = [c for c in self.cameras if self.features[image_key(c)]["dtype"] == "video"]
+        skip = () if images else tuple(image_key(c) for c in self.cameras)
         for f in files:
-            table = pq.read_table(f)
+            table = pq.read_table(f, columns=[n for n in pq.read_schema(f).names if n not in skip])
             for name in table.column_names:
                 cols.setdefault(name, []).append(table.column(name))
         out: dict[str, np.ndarray] = {}
@@ -640,7 +647,7 @@ class DemoDataset:
         order = np.argsort(out["index"], kind="stable")
         for k in list(out):
             out[k] = out[k][order]
-        for cam in self.cameras:
+        for cam in self.cameras if images else ():
             if cam in video_cams:
                 continue
             name = image_key(cam)
@@ -649,7 +656,7 @@ class DemoDataset:
                 for item in chunk.to_pylist():
                     imgs.append(np.asarray(Image.open(io.BytesIO(item["bytes"])).convert("RGB")))
             out[f"images.{cam}"] = np.stack(imgs)[order]
-        if video_cams:
+        if video_cams and images:
             out.update(self._decode_videos(video_cams, len(order)))
         return out
 
@@ -678,7 +685,7 @@ class DemoDataset:
 
     def episode_bounds(self) -> np.ndarray:
         """(E, 2) ``[start, end)`` of each episode in ``arrays()`` order."""
-        ep = self.arrays()["episode_index"]
+        ep = self.arrays(images=False)["episode_index"]
         starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
         ends = np.r_[starts[1:], len(ep)]
         return np.stack([starts, ends], axis=1)
@@ -686,7 +693,7 @@ class DemoDataset:
     def annotation(self, episode: int) -> EpisodeAnnotation:
         if episode in self._annotations:
             return self._annotations[episode]
-        a = self.arrays()
+        a = self.arrays(images=False)
         idx = np.flatnonzero(a["episode_index"] == episode)
         if len(idx) == 0:
             raise KeyError(f"{self.root}: no episode {episode}")

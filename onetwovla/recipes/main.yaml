@@ -12,10 +12,11 @@ methods: [onetwovla, flat]
 collect:
   episodes: 100
   workers: 2
+  cameras: auto                            # store camera frames: auto = only when the model reads pixels
 train_minutes: 13.5                        # wall-time budget of each training run (both run at once), at most
 job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
-eval_reserve: 2.5                          # after collection, less this many times the collection's time
-                                           # (measured 2.4x with 4 envs, most episodes failing to their limit)
+eval_reserve: 14                           # after collection, less an evaluation reserve: every episode run to
+                                           # its step limit, each step this many times a scripted-expert step
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:

@@ -114,26 +114,8 @@ def split_source(
     order = np.random.default_rng(seed).permutation(n_ep)
     val_eps = set(order[:n_val].tolist())
 
-    def take(eps: list[int], name: str) -> FrameSource:
-        rows = np.concatenate([np.arange(*src.bounds[e]) for e in eps])
-        lengths = [int(src.bounds[e][1] - src.bounds[e][0]) for e in eps]
-        bounds = np.stack([np.cumsum([0, *lengths[:-1]]), np.cumsum(lengths)], axis=1)
-
-        def sel(a):
-            return None if a is None else np.asarray(a)[rows]
-
-        return FrameSource(
-            name,
-            np.asarray(src.images)[rows],
-            [src.annotations[e] for e in eps],
-            bounds,
-            sel(src.objects),
-            sel(src.proprio),
-            sel(src.action),
-        )
-
     train_eps = [e for e in range(n_ep) if e not in val_eps]
-    return take(train_eps, f"{src.name}:train"), take(sorted(val_eps), f"{src.name}:val")
+    return src.subset(train_eps, f"{src.name}:train"), src.subset(sorted(val_eps), f"{src.name}:val")
 
 
 class ResumableSampler:
@@ -165,16 +147,12 @@ def model_config(
     category's name embedding (``OneTwoVLAConfig.category_tokens``; ``tok`` built with the names
     isolated, :func:`category_names`)."""
     from onetwovla.envs.catalogue import NUM_CATEGORIES
-    from onetwovla.modules import OneTwoVLAConfig
 
-    makers = {
-        "tiny": OneTwoVLAConfig.tiny,
-        "tiny_pixels": OneTwoVLAConfig.tiny_pixels,
-        "pi0": OneTwoVLAConfig.pi0,
-    }
+    makers = _config_makers()
     if size not in makers:
         raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
-    images = sampler.sources[0].images  # (N, C, H, W, 3)
+    images = sampler.sources[0].images  # (N, C, H, W, 3), or None without camera frames
+    frames = {} if images is None else {"num_cameras": images.shape[1], "image_size": images.shape[2]}
     derived = dict(
         max_objects=max(1, sampler.max_objects),
         object_dim=max(3, sampler.object_dim),
@@ -183,8 +161,7 @@ def model_config(
         action_dim=sampler.action_dim,
         action_horizon=sample_cfg.action_horizon,
         state_history=len(sample_cfg.state_offsets),
-        num_cameras=images.shape[1],
-        image_size=images.shape[2],
+        **frames,
         max_prefix_len=sample_cfg.max_prefix_len,
         max_suffix_len=sample_cfg.max_suffix_len,
         context_scene=sample_cfg.context_scene,
@@ -208,6 +185,12 @@ def model_config(
         over["vision"] = VisionConfig(**v)
     derived.update(over)
     mcfg = makers[size](**derived).with_tokenizer(tok)
+    if mcfg.uses_pixels and not sampler.has_images:
+        bare = [src.name for src in sampler.sources if src.images is None]
+        raise ValueError(
+            f"model.size={size} (obs_mode {mcfg.obs_mode}) reads camera frames, but {bare} hold none: "
+            "collect the dataset with cameras (onetwovla-collect cameras=true)"
+        )
     if object_names and sampler.object_dim > 0:
         names = category_names()  # ids 1..len(names); NUM_CATEGORIES keeps one more, unnamed
         ids = tuple(
@@ -215,6 +198,26 @@ def model_config(
         )
         mcfg = replace(mcfg, category_tokens=ids)
     return mcfg
+
+
+def _config_makers() -> dict:
+    from onetwovla.modules import OneTwoVLAConfig
+
+    return {
+        "tiny": OneTwoVLAConfig.tiny,
+        "tiny_pixels": OneTwoVLAConfig.tiny_pixels,
+        "pi0": OneTwoVLAConfig.pi0,
+    }
+
+
+def reads_pixels(size: str, overrides: Mapping | None = None) -> bool:
+    """Whether the recipe's model (``model.size`` with its ``OneTwoVLAConfig`` overrides) reads camera
+    frames: the training data's frames are decoded only then."""
+    makers = _config_makers()
+    if size not in makers:
+        raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
+    mode = {k: v for k, v in dict(overrides or {}).items() if k == "obs_mode"}
+    return makers[size](**mode).uses_pixels
 
 
 def category_names() -> list[str]:
@@ -291,7 +294,8 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     tcfg = TrainConfig.from_dict(dict(cfg.get("train", {})))
     object_names = bool(cfg.get("object_names", False))
 
-    src = FrameSource.from_dataset(data_dir)
+    size, overrides = cfg.get("model", {}).get("size", "tiny"), model_overrides(cfg)
+    src = FrameSource.from_dataset(data_dir, images=reads_pixels(size, overrides))
     train_src, val_src = split_source(src, float(cfg.get("val_fraction", 0.1)), seed=tcfg.seed)
     vl_src = vision_language_source(method)
     tok_dir = run_dir / "tokenizer"
@@ -320,9 +324,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")
 
-    mcfg = model_config(
-        cfg.get("model", {}).get("size", "tiny"), tok, sampler, scfg, model_overrides(cfg), object_names
-    )
+    mcfg = model_config(size, tok, sampler, scfg, overrides, object_names)
     torch.manual_seed(tcfg.seed)  # the initial weights follow the run's seed (a resumed run loads its own)
     model = OneTwoVLA(mcfg)
     model.set_normalization(sampler.stats())

@@ -48,6 +48,7 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     }
     cmds = {
         "collect": collect_cmd(task, episodes=3, workers=1),
+        "collect_nocam": collect_cmd(task, episodes=3, workers=1, cameras=False),
         "train": train_cmd("hotpot", "flat", tmp_path, "tiny", 60.0, ["train.batch_size=4"]),
         # a job's own overrides (the main job's step cap) first, train_sizing's after: the later wins
         "steps": train_cmd("hotpot", "flat", tmp_path, "tiny", None, ["train.steps=9", "train.steps=7"]),
@@ -63,6 +64,7 @@ def test_job_commands_compose_in_their_clis(tmp_path):
     c, t, e = jobs["collect"], jobs["train"], jobs["eval"]
     assert (c["task"], c["episodes"], c["seed"], c["failures"], c["workers"]) == ("Hotpot", 3, 7, 0.5, 1)
     assert c["root"] == task["dataset"] and c["env"] == {"food_miss_prob": 0.3}
+    assert c["cameras"] is True and jobs["collect_nocam"]["cameras"] is False
     assert t["method"]["name"] == "flat" and t["threads"] == 1 and t["train"]["batch_size"] == 4
     assert t["train"]["time_budget_s"] == 60.0 and t["train"]["time_limit_s"] == 66.0
     fixed = jobs["steps"]["train"]  # no budget: the given step count, no wall-time sizing
@@ -83,24 +85,38 @@ def test_train_sizing_fixed_steps_or_wall_time():
 
 
 def test_job_bound_sizes_training_from_what_collection_left():
-    """The main job's bound: a fast machine trains the full ``train_minutes``; a slow one (long
-    collection) gets what is left after the evaluation reserve; a hopeless one the floor, flagged."""
+    """The main job's bound: a fast machine trains the full ``train_minutes``; a slow one gets what
+    is left after the collection and the evaluation reserve; a hopeless one the floor, flagged."""
     from onetwovla.cli._jobs import job_train_budget
 
     assert job_train_budget(13.5, None, 500.0, 400.0) == (810.0, False)  # no bound: as given
-    # 19 min = 1140 s; fast: 1140 - 100 - 2.5*100 - 80 = 710 < 810
-    assert job_train_budget(13.5, 19, 100.0, 100.0) == (710.0, False)
-    assert job_train_budget(13.5, 25, 100.0, 100.0) == (810.0, False)  # capped at train_minutes
-    # the slow Xeon's collection (135 s, 137 s into the job): 1140 - 137 - 337.5 - 80 = 585.5 s
-    budget, floored = job_train_budget(13.5, 19, 137.0, 135.0)
+    # 19 min = 1140 s; 1140 - 100 - 250 - 80 = 710 < 810
+    assert job_train_budget(13.5, 19, 100.0, 250.0) == (710.0, False)
+    assert job_train_budget(13.5, 25, 100.0, 250.0) == (810.0, False)  # capped at train_minutes
+    budget, floored = job_train_budget(13.5, 19, 137.0, 337.5)
     assert budget == pytest.approx(585.5) and not floored
     assert job_train_budget(13.5, 19, 900.0, 900.0) == (60.0, True)  # the floor, and it says so
     assert job_train_budget(0.5, 19, 900.0, 900.0) == (30.0, True)  # a floor above the cap is the cap
-    assert job_train_budget(13.5, 19, 100.0, 100.0, eval_ratio=0.0, overhead_s=0.0) == (810.0, False)
-    for bad in ({"job_minutes": 0}, {"eval_ratio": -1.0}, {"overhead_s": -1.0}):
-        kw = {"job_minutes": 19, **bad}
+    assert job_train_budget(13.5, 19, 100.0, 0.0, overhead_s=0.0) == (810.0, False)
+    for bad in ({"job_minutes": 0}, {"eval_reserve_s": -1.0}, {"overhead_s": -1.0}):
+        kw = {"job_minutes": 19, "eval_reserve_s": 0.0, **bad}
         with pytest.raises(ValueError, match="job_minutes"):
-            job_train_budget(13.5, kw.pop("job_minutes"), 0.0, 0.0, **kw)
+            job_train_budget(13.5, kw.pop("job_minutes"), 0.0, **kw)
+
+
+def test_eval_reserve_is_every_episode_at_its_limit_at_the_measured_speed():
+    """The reserve scales with the measured expert step, the episodes, their step limit and the
+    evaluations run one after another; the expert step is a positive time measured here."""
+    from onetwovla.cli._jobs import eval_reserve_s, expert_step_seconds
+
+    # 20 Hotpot episodes of up to 400 steps, 14x a 2.5 ms expert step: 280 s
+    assert eval_reserve_s(14, 0.0025, 20, 400) == pytest.approx(280.0)
+    assert eval_reserve_s(14, 0.0025, 20, 400, rounds=2) == pytest.approx(560.0)
+    assert eval_reserve_s(14, 0.005, 20, 400) == pytest.approx(2 * eval_reserve_s(14, 0.0025, 20, 400))
+    with pytest.raises(ValueError, match="ratio"):
+        eval_reserve_s(-1, 0.0025, 20, 400)
+    step = expert_step_seconds("GroundingSingle", episodes=1)
+    assert 1e-5 < step < 0.5
 
 
 def _alive(pid: int) -> bool:
