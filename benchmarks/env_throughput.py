@@ -1,5 +1,6 @@
 """Simulation throughput: env steps/s through TorchRL's GymEnv with two 64x64 cameras, and the time
-to collect 100 Hotpot expert episodes (rollouts alone, and written as a LeRobot dataset).
+to collect 100 Hotpot expert episodes (rollouts alone, and written as a LeRobot dataset: with the
+writer's batched image embedding, with LeRobot's row-by-row one, and without camera frames).
 
     MUJOCO_GL=egl python benchmarks/env_throughput.py [--steps 2000] [--episodes 100] [--workers 2]
         [--pictures docs/images]
@@ -87,9 +88,10 @@ def rollouts(episodes: int, workers: int) -> tuple[float, int, int]:
     return time.perf_counter() - t, sum(abs(x) for x in out), sum(x > 0 for x in out)
 
 
-def dataset(episodes: int, workers: int, lerobot_embedding: bool = False) -> float:
+def dataset(episodes: int, workers: int, lerobot_embedding: bool = False, cameras: bool = True) -> float:
     """Seconds to collect ``episodes`` into a dataset; ``lerobot_embedding``: with LeRobot's own
-    row-by-row image embedding instead of the writer's batched one (the same files)."""
+    row-by-row image embedding instead of the writer's batched one (the same files); ``cameras``:
+    False stores no camera frames (``onetwovla-collect cameras=false``, the main job in object mode)."""
     import contextlib
 
     from onetwovla.cli.collect import CollectConfig, collect
@@ -108,7 +110,14 @@ def dataset(episodes: int, workers: int, lerobot_embedding: bool = False) -> flo
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             collect(
-                CollectConfig(task="Hotpot", episodes=episodes, root=f"{tmp}/hotpot", seed=0, workers=workers)
+                CollectConfig(
+                    task="Hotpot",
+                    episodes=episodes,
+                    root=f"{tmp}/hotpot",
+                    seed=0,
+                    workers=workers,
+                    cameras=cameras,
+                )
             )
             return time.perf_counter() - t
     finally:
@@ -165,9 +174,11 @@ def main() -> None:
     if not args.skip_dataset:
         dt = dataset(args.episodes, args.workers)
         dt_rows = dataset(args.episodes, args.workers, lerobot_embedding=True)
+        dt_bare = dataset(args.episodes, args.workers, cameras=False)
         print(
             f"{args.episodes} Hotpot expert episodes written as a LeRobot dataset with annotations: "
-            f"{dt:.1f} s; {dt_rows:.1f} s with LeRobot's row-by-row image embedding ({dt / dt_rows:.2f}x)"
+            f"{dt:.1f} s; {dt_rows:.1f} s with LeRobot's row-by-row image embedding ({dt / dt_rows:.2f}x); "
+            f"{dt_bare:.1f} s without camera frames, none rendered ({dt_bare / dt:.2f}x)"
         )
     if args.pictures:
         for path in pictures(args.pictures):

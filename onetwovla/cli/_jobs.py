@@ -153,7 +153,7 @@ def job_train_budget(
     job_minutes: float | None,
     elapsed_s: float,
     eval_reserve_s: float,
-    overhead_s: float = 80.0,
+    overhead_s: float = 45.0,
     floor_s: float = 60.0,
 ) -> tuple[float, bool]:
     """The wall-time budget of each training run when the whole job has to end within
@@ -161,7 +161,8 @@ def job_train_budget(
 
     What is left of the job after ``elapsed_s`` (collection included) goes to training, less the
     evaluation's reserve ``eval_reserve_s`` (:func:`eval_reserve_s`) and ``overhead_s`` for the
-    trainers' start-up, their last steps past the budget and the report. The budget never exceeds
+    expert-step timing, the trainers' start-up, their last steps past the budget and the report
+    (about 25 s in a Hotpot main job on object rows without camera frames). The budget never exceeds
     ``train_minutes`` (a fast machine trains as long as without the bound) and never falls below
     ``floor_s`` (or the cap, if smaller); ``floored`` says the bound could not be kept.
     ``job_minutes=None``: ``train_minutes`` as given."""

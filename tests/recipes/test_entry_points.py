@@ -91,10 +91,10 @@ def test_job_bound_sizes_training_from_what_collection_left():
 
     assert job_train_budget(13.5, None, 500.0, 400.0) == (810.0, False)  # no bound: as given
     # 19 min = 1140 s; 1140 - 100 - 250 - 80 = 710 < 810
-    assert job_train_budget(13.5, 19, 100.0, 250.0) == (710.0, False)
+    assert job_train_budget(13.5, 19, 100.0, 250.0, overhead_s=80.0) == (710.0, False)
     assert job_train_budget(13.5, 25, 100.0, 250.0) == (810.0, False)  # capped at train_minutes
-    budget, floored = job_train_budget(13.5, 19, 137.0, 337.5)
-    assert budget == pytest.approx(585.5) and not floored
+    budget, floored = job_train_budget(13.5, 19, 137.0, 337.5)  # 1140 - 137 - 337.5 - 45
+    assert budget == pytest.approx(620.5) and not floored
     assert job_train_budget(13.5, 19, 900.0, 900.0) == (60.0, True)  # the floor, and it says so
     assert job_train_budget(0.5, 19, 900.0, 900.0) == (30.0, True)  # a floor above the cap is the cap
     assert job_train_budget(13.5, 19, 100.0, 0.0, overhead_s=0.0) == (810.0, False)
