@@ -5,9 +5,8 @@ import torch
 
 from onetwovla.data import keys
 from onetwovla.modules import OneTwoVLA
-from onetwovla.modules.action_expert import euler_integrate
 from onetwovla.modules.backbone import attention_bias, mixture_forward
-from onetwovla.modules.cache import PrefixCache, ReadOnlyKV, RecordKV
+from onetwovla.modules.reference import reference_encode_prefix, reference_sample_actions
 
 ATOL = 1e-5
 
@@ -19,37 +18,6 @@ def trained(model) -> OneTwoVLA:
         for p in model.parameters():
             p.add_(0.1 * torch.randn_like(p))
     return model
-
-
-def module_encode_prefix(model, td) -> PrefixCache:
-    """``encode_prefix`` on the ``nn.Module`` experts with a boolean mask (the training layers)."""
-    embeds, pad, last = model.embed_prefix(td)
-    B, L = pad.shape
-    mask = (pad[:, None, :] & pad[:, :, None]) | torch.eye(L, dtype=torch.bool)[None]
-    pos, start = model.positions(pad)
-    rec = RecordKV()
-    (out,) = mixture_forward([model.backbone], [embeds], [pos], mask, rec)
-    return PrefixCache(
-        torch.stack(rec.k, 1), torch.stack(rec.v, 1), pad, start, out[torch.arange(B), last], embeds
-    )
-
-
-def module_sample_actions(model, cache, state, noise):
-    state_n = model.normalize_state(state.float())
-    B, Ne = state.shape[0], model.flow.num_tokens
-    pos = cache.next_pos[:, None] + torch.arange(Ne)[None]
-    kv = ReadOnlyKV(cache.k, cache.v)
-    mask = torch.cat(
-        [cache.mask[:, None, :].expand(B, Ne, -1), model.flow.block_mask(B, state.device)], dim=2
-    )
-
-    def velocity(x, t):
-        tokens = [None, model.flow.embed(state_n, x, t)]
-        return model.flow.velocity(
-            mixture_forward([model.backbone, model.expert], tokens, [None, pos], mask, kv)[1]
-        )
-
-    return model.unnormalize_action(euler_integrate(velocity, noise, model.config.num_flow_steps))
 
 
 def _inputs(model, batch_size=3):
@@ -64,7 +32,7 @@ def _inputs(model, batch_size=3):
 @torch.no_grad()
 def test_encode_prefix_and_decision_match_module_path(trained):
     td, _ = _inputs(trained)
-    fast, ref = trained.encode_prefix(td), module_encode_prefix(trained, td)
+    fast, ref = trained.encode_prefix(td), reference_encode_prefix(trained, td)
     for name in ("k", "v", "hidden"):
         torch.testing.assert_close(getattr(fast, name), getattr(ref, name), atol=ATOL, rtol=0)
     assert torch.equal(fast.mask, ref.mask) and torch.equal(fast.next_pos, ref.next_pos)
@@ -79,7 +47,7 @@ def test_sample_actions_matches_module_and_uncached_paths(trained):
     fast = trained.sample_actions(cache, state, noise=noise)
     torch.testing.assert_close(
         fast,
-        module_sample_actions(trained, module_encode_prefix(trained, td), state, noise),
+        reference_sample_actions(trained, reference_encode_prefix(trained, td), state, noise),
         atol=ATOL,
         rtol=0,
     )
@@ -140,7 +108,7 @@ def test_fused_weights_follow_optimizer_step(trained):
     with torch.no_grad():
         cache = trained.encode_prefix(td)
         after = trained.sample_actions(cache, state, noise=noise)
-        ref = module_sample_actions(trained, module_encode_prefix(trained, td), state, noise)
+        ref = reference_sample_actions(trained, reference_encode_prefix(trained, td), state, noise)
     assert (after - before).abs().max() > 1e-3  # the step changed the actions ...
     torch.testing.assert_close(after, ref, atol=ATOL, rtol=0)  # ... and the fused path saw it
 
@@ -159,7 +127,7 @@ def test_fused_weights_follow_load_state_dict(trained, cfg):
     torch.testing.assert_close(cache.k, other.encode_prefix(td).k, atol=ATOL, rtol=0)
     torch.testing.assert_close(
         trained.sample_actions(cache, state, noise=noise),
-        module_sample_actions(other, module_encode_prefix(other, td), state, noise),
+        reference_sample_actions(other, reference_encode_prefix(other, td), state, noise),
         atol=ATOL,
         rtol=0,
     )
