@@ -15,9 +15,9 @@ collect:
   cameras: auto                            # store camera frames: auto = only when the model reads pixels
 train_minutes: 13.5                        # wall-time budget of each training run (both run at once), at most
 job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
-eval_reserve: 24                           # after collection, less an evaluation reserve: every episode run to
+eval_reserve: 26                           # after collection, less an evaluation reserve: every episode run to
                                            # its step limit, each step this many times a scripted-expert step
-                                           # (measured 21.6x: OneTwoVLA failing 17 of 20, 4 envs, 2-core Xeon)
+                                           # (measured 21.6x and 25.4x: OneTwoVLA failing 17-18 of 20, 4 envs)
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:
