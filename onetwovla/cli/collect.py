@@ -22,8 +22,8 @@ a LeRobot dataset (paper Sec. 3.2; the simulated stand-in for teleoperated data 
   models only, collected several times faster (the main job's default in object mode).
 
 The summary printed at the end gives ``rollout_s_per_step``: the workers' wall time per simulated
-step (failed attempts included), a measure of this machine's speed that the main job sizes its
-evaluation reserve by.
+step (failed attempts included), a measure of this machine's speed (docs/results.md compares it
+with the main job's evaluation cost per step; the job's reserve times the expert itself).
 """
 
 from __future__ import annotations

@@ -67,15 +67,13 @@ class FrameSource:
     def __post_init__(self) -> None:
         if self.images is not None and (self.images.ndim != 5 or self.images.shape[-1] != 3):
             raise ValueError(f"source {self.name}: images must be (N, C, H, W, 3), got {self.images.shape}")
-        given = [(a, getattr(self, a)) for a in ("images", "objects", "proprio", "action")]
-        given = [(a, arr) for a, arr in given if arr is not None]
+        given = self._frame_arrays()
         if not given:
             raise ValueError(f"source {self.name}: no frames (neither images, object rows nor proprio)")
         first, n = given[0][0], len(given[0][1])
         for attr, arr in given[1:]:
             if len(arr) != n:
                 raise ValueError(f"source {self.name}: {attr} has {len(arr)} rows, {first} {n}")
-        self._num_frames = n
         if len(self.annotations) != len(self.bounds):
             raise ValueError(
                 f"source {self.name}: {len(self.annotations)} annotations for {len(self.bounds)} episodes"
@@ -89,8 +87,13 @@ class FrameSource:
             if not ann.vision_language and (self.proprio is None or self.action is None):
                 raise ValueError(f"source {self.name}: robot episode {ann.episode} needs proprio and action")
 
+    def _frame_arrays(self) -> list[tuple[str, np.ndarray]]:
+        """``(name, array)`` of the per-frame arrays this source holds."""
+        arrays = ((a, getattr(self, a)) for a in ("images", "objects", "proprio", "action"))
+        return [(a, arr) for a, arr in arrays if arr is not None]
+
     def __len__(self) -> int:
-        return self._num_frames
+        return len(self._frame_arrays()[0][1])
 
     @property
     def vision_language(self) -> np.ndarray:
@@ -365,7 +368,7 @@ class TrainingSampler:
         self.sources = list(sources)
         # batches carry camera frames when every source has them (object-token models read none)
         self.has_images = all(s.images is not None for s in self.sources)
-        shapes = {s.images.shape[1:] for s in self.sources if self.has_images}
+        shapes = {s.images.shape[1:] for s in self.sources} if self.has_images else set()
         if len(shapes) > 1:
             per = {s.name: tuple(s.images.shape[1:]) for s in self.sources}
             raise ValueError(f"sources disagree on image shape (C, H, W, 3): {per}")

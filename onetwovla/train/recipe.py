@@ -148,11 +148,9 @@ def model_config(
     isolated, :func:`category_names`)."""
     from onetwovla.envs.catalogue import NUM_CATEGORIES
 
-    makers = _config_makers()
-    if size not in makers:
-        raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
-    images = sampler.sources[0].images  # (N, C, H, W, 3), or None without camera frames
-    frames = {} if images is None else {"num_cameras": images.shape[1], "image_size": images.shape[2]}
+    maker = _config_maker(size)
+    images = sampler.sources[0].images  # (N, C, H, W, 3) when the batches carry frames
+    frames = {"num_cameras": images.shape[1], "image_size": images.shape[2]} if sampler.has_images else {}
     derived = dict(
         max_objects=max(1, sampler.max_objects),
         object_dim=max(3, sampler.object_dim),
@@ -184,7 +182,7 @@ def model_config(
             v["cnn_channels"] = tuple(v["cnn_channels"])
         over["vision"] = VisionConfig(**v)
     derived.update(over)
-    mcfg = makers[size](**derived).with_tokenizer(tok)
+    mcfg = maker(**derived).with_tokenizer(tok)
     if mcfg.uses_pixels and not sampler.has_images:
         bare = [src.name for src in sampler.sources if src.images is None]
         raise ValueError(
@@ -200,24 +198,25 @@ def model_config(
     return mcfg
 
 
-def _config_makers() -> dict:
+def _config_maker(size: str):
+    """The ``OneTwoVLAConfig`` constructor of ``model.size``."""
     from onetwovla.modules import OneTwoVLAConfig
 
-    return {
+    makers = {
         "tiny": OneTwoVLAConfig.tiny,
         "tiny_pixels": OneTwoVLAConfig.tiny_pixels,
         "pi0": OneTwoVLAConfig.pi0,
     }
+    if size not in makers:
+        raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
+    return makers[size]
 
 
 def reads_pixels(size: str, overrides: Mapping | None = None) -> bool:
     """Whether the recipe's model (``model.size`` with its ``OneTwoVLAConfig`` overrides) reads camera
     frames: the training data's frames are decoded only then."""
-    makers = _config_makers()
-    if size not in makers:
-        raise ValueError(f"model.size must be one of {sorted(makers)}, got {size!r}")
     mode = {k: v for k, v in dict(overrides or {}).items() if k == "obs_mode"}
-    return makers[size](**mode).uses_pixels
+    return _config_maker(size)(**mode).uses_pixels
 
 
 def category_names() -> list[str]:

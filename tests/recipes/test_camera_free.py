@@ -8,44 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from recipe_helpers import compose
+from recipe_helpers import TINY, collect_hotpot, compose
 
 from onetwovla.data import keys
 from onetwovla.data.samples import FrameSource
 from onetwovla.data.storage import DemoDataset
 
-TINY = [
-    "train.steps=2",
-    "train.batch_size=4",
-    "train.log_every=1",
-    "train.checkpoint_every=2",
-    "train.val_every=2",
-    "train.val_batches=1",
-    "val_fraction=0.5",
-    "threads=1",
-]
-
 
 @pytest.fixture(scope="module")
 def camera_free_dataset(tmp_path_factory):
     """The ``hotpot_dataset`` episodes (same task, seed and variants), collected without cameras."""
-    torch.set_num_threads(1)
-    from onetwovla.cli.collect import CollectConfig, collect
-
     root = tmp_path_factory.mktemp("data") / "hotpot_nocam"
-    summary = collect(
-        CollectConfig(
-            task="Hotpot",
-            episodes=2,
-            root=str(root),
-            seed=0,
-            interaction=0.5,
-            workers=1,
-            cameras=False,
-            hydra=None,
-            defaults=[],
-        )
-    )
+    summary = collect_hotpot(root, cameras=False)
     assert summary["episodes"] == 2 and summary["rollout_s_per_step"] > 0
     return root
 
@@ -97,7 +71,7 @@ def test_object_token_methods_train_and_evaluate_without_frames(camera_free_data
         seen.append(set(b.keys()))
         return b
 
-    evals = ["eval.episodes=1", "eval.max_steps=12", "eval.videos=1", "eval.num_envs=1"]
+    evals = ["eval.videos=1"]  # after TINY's: the later override wins
     for method in ("onetwovla", "flat"):
         cfg = compose(
             [f"method={method}", f"root={tmp_path}", f"task.dataset={camera_free_dataset}", *TINY, *evals]

@@ -7,27 +7,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from recipe_helpers import METHODS, TASKS, compose
+from recipe_helpers import METHODS, TASKS, TINY, compose
 
 from onetwovla.data.samples import TrainingSampler
 from onetwovla.eval.recipe import evaluate_from_recipe
 from onetwovla.train.config import TrainConfig
 from onetwovla.train.recipe import train_from_recipe
-
-TINY = [
-    "train.steps=2",
-    "train.batch_size=4",
-    "train.log_every=1",
-    "train.checkpoint_every=2",
-    "train.val_every=2",
-    "train.val_batches=1",
-    "val_fraction=0.5",
-    "eval.episodes=1",
-    "eval.max_steps=12",
-    "eval.videos=0",
-    "eval.num_envs=1",
-    "threads=1",
-]
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -312,6 +297,7 @@ def test_context_scene_goes_from_the_sampler_into_the_model_config():
     tok = OneTwoTokenizer.build(["Instruction: Dip the beef."], vocab_size=300)
     sampler = SimpleNamespace(
         sources=[SimpleNamespace(images=np.zeros((1, 2, 8, 8, 3), np.uint8))],
+        has_images=True,
         max_objects=4,
         object_dim=16,
         proprio_dim=7,
@@ -386,6 +372,7 @@ def test_reference_blank_columns_are_named_after_the_object_rows():
     def sampler(object_dim):
         return SimpleNamespace(
             sources=[SimpleNamespace(images=np.zeros((1, 2, 8, 8, 3), np.uint8))],
+            has_images=True,
             max_objects=4,
             object_dim=object_dim,
             proprio_dim=7,
