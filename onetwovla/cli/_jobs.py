@@ -124,6 +124,18 @@ def collect_cmd(task: Mapping, episodes: int, workers: int, cameras: bool = True
     ]
 
 
+def store_cameras(option, model_size: str, name: str = "cameras") -> bool:
+    """Whether a job's collection stores camera frames: ``option`` true, false, or ``auto`` (only
+    when the model, ``model_size``, reads pixels); ``name`` is the option's name in errors."""
+    if isinstance(option, bool):
+        return option
+    if str(option) != "auto":
+        raise ValueError(f"{name} must be true, false or auto, got {option!r}")
+    from onetwovla.train.recipe import reads_pixels
+
+    return reads_pixels(model_size)
+
+
 def method_overrides(task_id: str, method: str, root: Path, *options: str) -> list[str]:
     """The recipe overrides of a package CLI for one (task, method) under ``root``, one torch thread."""
     return [f"task={task_id}", f"method={method}", f"root={root}", "threads=1", *options]
@@ -161,8 +173,9 @@ def job_train_budget(
 
     What is left of the job after ``elapsed_s`` (collection included) goes to training, less the
     evaluation's reserve ``eval_reserve_s`` (:func:`eval_reserve_s`) and ``overhead_s`` for the
-    expert-step timing, the trainers' start-up, their last steps past the budget and the report
-    (about 25 s in a Hotpot main job on object rows without camera frames). The budget never exceeds
+    trainers' start-up, their last steps past the budget and the report
+    (about 25 s in a Hotpot main job on object rows without camera frames; the evaluation probe
+    is part of ``elapsed_s``). The budget never exceeds
     ``train_minutes`` (a fast machine trains as long as without the bound) and never falls below
     ``floor_s`` (or the cap, if smaller); ``floored`` says the bound could not be kept.
     ``job_minutes=None``: ``train_minutes`` as given."""
@@ -179,34 +192,26 @@ def job_train_budget(
     return max(floor, min(cap, left)), left < floor
 
 
-def expert_step_seconds(task: str, episodes: int = 2, seed: int = 0) -> float:
-    """Wall seconds per simulated step of ``task``'s scripted expert here (no cameras rendered,
-    one thread): a measure of this machine's single-core speed, taken in about a second."""
-    import gymnasium as gym
-    import torch
+def compose_recipe(overrides: Sequence[str]) -> dict:
+    """The training / evaluation recipe ``config.yaml`` with ``overrides``, resolved (inside a
+    running Hydra app, from that app's recipes folder)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
 
-    import onetwovla.envs
-    from onetwovla.envs.rollout import run_expert
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    env = gym.make(onetwovla.envs.env_id(task), render_cameras=False)
-    try:
-        run_expert(env, seed=seed)  # warm-up: first-call costs are not the machine's speed
-        t0, steps = time.perf_counter(), 0
-        for k in range(episodes):
-            steps += len(run_expert(env, seed=seed + 1 + k).arrays["action"])
-        return (time.perf_counter() - t0) / max(1, steps)
-    finally:
-        env.close()
-        torch.set_num_threads(threads)
+    if GlobalHydra.instance().is_initialized():
+        cfg = compose(config_name="config", overrides=list(overrides))
+    else:
+        with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
+            cfg = compose(config_name="config", overrides=list(overrides))
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def eval_reserve_s(ratio: float, step_s: float, episodes: int, max_steps: int, rounds: int = 1) -> float:
     """The evaluation's reserve: ``episodes`` episodes of at most ``max_steps`` steps each (every
     one failing to its limit, the slow case), ``rounds`` evaluations one after another, each env
-    step with the policy in the loop costing ``ratio`` times a scripted-expert step (``step_s``,
-    :func:`expert_step_seconds`)."""
+    step costing ``ratio`` times ``step_s``, the flat baseline's evaluation step measured here
+    (:func:`onetwovla.eval.probe.eval_step_seconds`)."""
     if ratio < 0 or step_s < 0:
         raise ValueError(f"ratio ({ratio!r}) and step_s ({step_s!r}) must be non-negative")
     return float(ratio) * float(step_s) * int(episodes) * int(max_steps) * int(rounds)

@@ -217,6 +217,10 @@ def collect(cfg: CollectConfig) -> dict:
     if marker.exists():
         # datasets collected before the cameras option had their frames
         old = {"cameras": True, **json.loads(marker.read_text())}
+        if old["cameras"] and not settings["cameras"] and {**old, "cameras": False} == settings:
+            # frames serve an object-token model too: keep the dataset's layout
+            log.info("%s holds camera frames: its new episodes get them too (cameras=false asked)", root)
+            settings["cameras"] = True
         if old != settings:
             raise ValueError(
                 f"{root} was collected with other settings {old}; resuming needs the same ones "
@@ -228,7 +232,7 @@ def collect(cfg: CollectConfig) -> dict:
         action_dim=7,
         max_objects=cfg.num_objects,
         object_dim=OBJECT_DIM,
-        cameras=keys.CAMERAS if cfg.cameras else (),
+        cameras=keys.CAMERAS if settings["cameras"] else (),
         use_videos=cfg.use_videos,
     )
     writer = DemoWriter.open_or_create(
@@ -276,6 +280,7 @@ def collect(cfg: CollectConfig) -> dict:
         "new_episodes": len(todo) - skipped,
         "skipped": skipped,
         "new_frames": frames,
+        "cameras": settings["cameras"],
         "rollout_s_per_step": rollout_s / steps if steps else None,
     }
 

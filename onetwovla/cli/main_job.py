@@ -10,7 +10,8 @@
    ``train_steps`` fixed steps (the same models on any machine). With ``job_minutes`` (19 by
    default) a slow machine trains less: the budget is what is left of the job after collection,
    less an evaluation reserve: every held-out episode run to its step limit, each step costing
-   ``eval_reserve`` times a scripted-expert step timed here after the collection;
+   ``eval_reserve`` times an evaluation step of the flat baseline measured here after the
+   collection (``onetwovla.eval.probe``: the evaluator itself, a few seconds);
 3. ``onetwovla-eval`` for each method on held-out seeds (collection seeds excluded);
 4. one report (``report.json``, ``report.md``, plots) and the mp4 rollouts.
 
@@ -33,11 +34,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from onetwovla.cli._jobs import (
     collect_cmd,
+    compose_recipe,
     eval_cmd,
     eval_reserve_s,
-    expert_step_seconds,
     job_train_budget,
     run_jobs,
+    store_cameras,
     train_cmd,
     train_sizing,
 )
@@ -70,7 +72,7 @@ def _main(cfg: DictConfig) -> None:
 
     # 1. demonstrations
     dataset = Path(task.dataset)
-    cameras = _store_cameras(cfg.collect.cameras, cfg.model_size)
+    cameras = store_cameras(cfg.collect.cameras, cfg.model_size, "collect.cameras")
     collect = collect_cmd(task, cfg.collect.episodes, cfg.collect.workers, cameras=cameras)
     print(
         f"[1/3] collecting {cfg.collect.episodes} expert episodes -> {dataset}"
@@ -85,13 +87,18 @@ def _main(cfg: DictConfig) -> None:
         import gymnasium as gym
 
         from onetwovla.envs import env_id
+        from onetwovla.eval.probe import eval_step_seconds
 
-        timings["expert_step_s"] = expert_step_seconds(task.name)
+        recipe = compose_recipe(["method=flat", f"root={root / 'probe'}", f"model.size={cfg.model_size}"])
+        recipe["task"] = OmegaConf.to_container(task, resolve=True)  # the job's task, overrides included
+        copies = len(cfg.methods) if cfg.parallel else 1  # as many as will evaluate side by side
+        timings["eval_step_s"] = eval_step_seconds(
+            recipe, root / "probe", num_envs=int(cfg.eval.num_envs), copies=copies
+        )
         max_steps = int(gym.spec(env_id(task.name)).max_episode_steps)
         rounds = 1 if cfg.parallel else len(cfg.methods)
-        reserve = eval_reserve_s(
-            cfg.eval_reserve, timings["expert_step_s"], cfg.eval.episodes, max_steps, rounds
-        )
+        step_s = timings["eval_step_s"]
+        reserve = eval_reserve_s(cfg.eval_reserve, step_s, cfg.eval.episodes, max_steps, rounds)
         budget, floored = job_train_budget(
             cfg.train_minutes, cfg.job_minutes, time.perf_counter() - t_start, reserve
         )
@@ -99,8 +106,8 @@ def _main(cfg: DictConfig) -> None:
         print(
             f"      training sized to {size} each: what the job's {cfg.job_minutes} min leave after the "
             f"collection and an evaluation reserve of {reserve:.0f} s ({cfg.eval.episodes} episodes of up "
-            f"to {max_steps} steps at {cfg.eval_reserve:g}x an expert step's "
-            f"{1e3 * timings['expert_step_s']:.2f} ms), at most {cfg.train_minutes} min"
+            f"to {max_steps} steps at {cfg.eval_reserve:g}x the {1e3 * timings['eval_step_s']:.1f} ms "
+            f"a flat evaluation step measured here), at most {cfg.train_minutes} min"
             + ("; this machine is too slow to keep the bound" if floored else ""),
             flush=True,
         )
@@ -167,27 +174,16 @@ def _main(cfg: DictConfig) -> None:
         f"time: collect {timings['collect_s']:.0f} s, train {timings['train_s']:.0f} s, "
         f"eval {timings['eval_s']:.0f} s, total {timings['total_s'] / 60:.1f} min"
     )
-    if "expert_step_s" in timings:  # what the evaluation cost against its reserve's assumption
+    if "eval_step_s" in timings:  # what the evaluation cost against its reserve's assumption
         steps = max(sum(r.steps for rs in episodes[m].values() for r in rs) for m in cfg.methods)
         per_step = timings["eval_s"] / max(1, steps * (1 if cfg.parallel else len(cfg.methods)))
         print(
             f"evaluation: {steps} env steps per method, {1e3 * per_step:.1f} ms each, "
-            f"{per_step / timings['expert_step_s']:.1f}x an expert step (the reserve assumed "
+            f"{per_step / timings['eval_step_s']:.1f}x the measured flat step (the reserve assumed "
             f"{cfg.eval_reserve:g}x)"
         )
     print("report: " + ", ".join(str(p) for p in paths.values()))
     print("videos:\n  " + "\n  ".join(videos))
-
-
-def _store_cameras(option, model_size: str) -> bool:
-    """``collect.cameras``: true, false, or ``auto`` (only when the model reads pixels)."""
-    if isinstance(option, bool):
-        return option
-    if str(option) != "auto":
-        raise ValueError(f"collect.cameras must be true, false or auto, got {option!r}")
-    from onetwovla.train.recipe import reads_pixels
-
-    return reads_pixels(model_size)
 
 
 def main() -> None:

@@ -21,7 +21,16 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from onetwovla.cli._jobs import collect_cmd, eval_cmd, eval_overrides, run_jobs, train_cmd, train_sizing
+from onetwovla.cli._jobs import (
+    collect_cmd,
+    compose_recipe,
+    eval_cmd,
+    eval_overrides,
+    run_jobs,
+    store_cameras,
+    train_cmd,
+    train_sizing,
+)
 
 LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
 TARGETS = {
@@ -33,21 +42,8 @@ TARGETS = {
 }
 
 
-def _compose(overrides: list[str]) -> dict:
-    """The training / evaluation recipe ``config.yaml`` with ``overrides``, resolved."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    if GlobalHydra.instance().is_initialized():  # inside this Hydra app: same recipes folder
-        cfg = compose(config_name="config", overrides=overrides)
-    else:
-        with initialize_config_dir(config_dir=str(Path(__file__).parents[1] / "recipes"), version_base=None):
-            cfg = compose(config_name="config", overrides=overrides)
-    return OmegaConf.to_container(cfg, resolve=True)
-
-
 def _task_cfg(task_id: str, root: Path) -> dict:
-    return _compose([f"task={task_id}", f"root={root}"])["task"]
+    return compose_recipe([f"task={task_id}", f"root={root}"])["task"]
 
 
 def _eval_settings(cfg: dict) -> dict:
@@ -130,10 +126,11 @@ def _main(cfg: DictConfig) -> None:
     tasks = {t: _task_cfg(t, root) for t in cfg.tasks}
     timings: dict[str, float] = {}
 
+    cameras = store_cameras(cfg.collect_cameras, cfg.model_size, "collect_cameras")
     cmds, lgs = [], []
     for tid, t in tasks.items():
         n = t["collect"]["episodes"] if cfg.collect_episodes is None else cfg.collect_episodes
-        cmds.append(collect_cmd(t, n, cfg.collect_workers))
+        cmds.append(collect_cmd(t, n, cfg.collect_workers, cameras=cameras))
         lgs.append(logs / f"collect_{tid}.log")
     print(f"collecting {len(cmds)} datasets under {root / 'data'}", flush=True)
     timings["collect_s"] = run_jobs(cmds, lgs, 1, "collection")
@@ -156,7 +153,7 @@ def _main(cfg: DictConfig) -> None:
         for m in methods:
             args = (tid, m, root, int(cfg.eval_episodes), int(cfg.eval_videos), cfg.eval_overrides)
             # the recipe this evaluation composes: a report of other settings is not reused
-            expected = _eval_settings(_compose(eval_overrides(*args)))
+            expected = _eval_settings(compose_recipe(eval_overrides(*args)))
             if _evaluated(root / tid / m, int(cfg.eval_episodes), expected):
                 continue
             cmds.append(eval_cmd(*args))

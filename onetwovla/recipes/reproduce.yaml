@@ -16,6 +16,8 @@ tasks: [hotpot, cocktail, tomato_egg, hotpot_recovery, hotpot_regrasp, hotpot_hr
 methods: [onetwovla, flat, dual_system]
 collect_workers: 2
 collect_episodes: null                     # null: each task's collect.episodes
+collect_cameras: auto                      # store camera frames: auto = only when the model reads pixels
+                                           # (a dataset collected with frames resumes with them)
 # Each run trains a fixed number of steps, so the study gives the same models on any machine and
 # can be resumed on another day (OneTwoVLA ~23 min, flat ~17 min per run on one core of a 2-core VM).
 # train_steps=null train_minutes=N sizes every run to N minutes of wall time instead.

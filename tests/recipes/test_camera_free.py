@@ -104,14 +104,35 @@ def test_a_pixel_model_refuses_a_dataset_without_frames(camera_free_dataset, tmp
 
 
 def test_main_job_stores_frames_only_for_pixel_models():
-    from onetwovla.cli.main_job import _store_cameras
+    from onetwovla.cli._jobs import store_cameras
 
     assert compose(["root=/m"], name="main")["collect"]["cameras"] == "auto"
-    assert _store_cameras("auto", "tiny") is False
-    assert _store_cameras("auto", "tiny_pixels") is True
-    assert _store_cameras(True, "tiny") is True and _store_cameras(False, "tiny_pixels") is False
-    with pytest.raises(ValueError, match="collect.cameras"):
-        _store_cameras("sometimes", "tiny")
+    assert store_cameras("auto", "tiny") is False
+    assert store_cameras("auto", "tiny_pixels") is True
+    assert store_cameras(True, "tiny") is True and store_cameras(False, "tiny_pixels") is False
+    with pytest.raises(ValueError, match="cameras must be"):
+        store_cameras("sometimes", "tiny")
+    assert compose(["root=/m"], name="reproduce")["collect_cameras"] == "auto"
+    with pytest.raises(ValueError, match="collect_cameras must be"):
+        store_cameras("sometimes", "tiny", "collect_cameras")
+
+
+def test_a_dataset_with_frames_resumes_with_them(tmp_path):
+    """Frames serve an object-token model too: asking for none on a dataset that has them (an older
+    study resumed) goes on with frames instead of refusing the dataset."""
+    root = tmp_path / "hotpot"
+    assert collect_hotpot(root, episodes=1)["cameras"] is True
+    summary = collect_hotpot(root, cameras=False)
+    assert summary["cameras"] is True and summary["episodes"] == 2 and summary["new_episodes"] == 1
+    assert json.loads((root / "collect.json").read_text())["cameras"] is True
+    ds = DemoDataset(root, cache=False)
+    assert ds.cameras == keys.CAMERAS
+    assert ds.arrays()["images.base"].shape[0] == len(ds.arrays()["action"])
+    # the other way round is a real change of settings: refused, naming the folder
+    bare = tmp_path / "bare"
+    collect_hotpot(bare, episodes=1, cameras=False)
+    with pytest.raises(ValueError, match="collected with other settings"):
+        collect_hotpot(bare)
 
 
 def test_a_source_needs_some_frames():

@@ -105,18 +105,17 @@ def test_job_bound_sizes_training_from_what_collection_left():
 
 
 def test_eval_reserve_is_every_episode_at_its_limit_at_the_measured_speed():
-    """The reserve scales with the measured expert step, the episodes, their step limit and the
-    evaluations run one after another; the expert step is a positive time measured here."""
-    from onetwovla.cli._jobs import eval_reserve_s, expert_step_seconds
+    """The reserve scales with the measured flat evaluation step, the episodes, their step limit
+    and the evaluations run one after another."""
+    from onetwovla.cli._jobs import eval_reserve_s
 
-    # 20 Hotpot episodes of up to 400 steps, 14x a 2.5 ms expert step: 280 s
-    assert eval_reserve_s(14, 0.0025, 20, 400) == pytest.approx(280.0)
-    assert eval_reserve_s(14, 0.0025, 20, 400, rounds=2) == pytest.approx(560.0)
-    assert eval_reserve_s(14, 0.005, 20, 400) == pytest.approx(2 * eval_reserve_s(14, 0.0025, 20, 400))
-    with pytest.raises(ValueError, match="ratio"):
-        eval_reserve_s(-1, 0.0025, 20, 400)
-    step = expert_step_seconds("GroundingSingle", episodes=1)
-    assert 1e-5 < step < 0.5
+    # 20 Hotpot episodes of up to 400 steps, 2.5x a 10 ms flat evaluation step: 200 s
+    assert eval_reserve_s(2.5, 0.01, 20, 400) == pytest.approx(200.0)
+    assert eval_reserve_s(2.5, 0.01, 20, 400, rounds=2) == pytest.approx(400.0)
+    assert eval_reserve_s(2.5, 0.02, 20, 400) == pytest.approx(2 * eval_reserve_s(2.5, 0.01, 20, 400))
+    for bad in ((-1, 0.01), (2.5, -0.01)):
+        with pytest.raises(ValueError, match="ratio"):
+            eval_reserve_s(*bad, 20, 400)
 
 
 def _alive(pid: int) -> bool:

@@ -96,6 +96,9 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
     )
     assert "up to 0.05 min of training per method" in out and "the whole job within 0.01 min" in out
     assert "training sized to 0.1 min each" in out and "too slow to keep the bound" in out
+    # the reserve came from a flat evaluation step timed here, and the job compares the real one
+    assert "a flat evaluation step measured here" in out and "x the measured flat step" in out
+    assert not (tmp_path / "m" / "probe").exists()
     for m in ("onetwovla", "flat"):
         s = json.loads((tmp_path / "m" / "hotpot" / m / "train_summary.json").read_text())
         assert s["step"] >= 1

@@ -335,16 +335,17 @@ def test_reproduction_reuses_only_runs_of_its_own_step_count(tmp_path):
 def test_reproduction_reuses_only_evaluations_of_its_own_settings(tmp_path):
     import json
 
-    from onetwovla.cli._jobs import eval_overrides
-    from onetwovla.cli.reproduce import _compose, _eval_settings, _evaluated
+    from onetwovla.cli._jobs import compose_recipe, eval_overrides
+    from onetwovla.cli.reproduce import _eval_settings, _evaluated
 
     def expected(overrides, videos=1):
-        return _eval_settings(_compose(eval_overrides("hotpot", "flat", tmp_path, 20, videos, overrides)))
+        recipe = compose_recipe(eval_overrides("hotpot", "flat", tmp_path, 20, videos, overrides))
+        return _eval_settings(recipe)
 
     run = tmp_path / "hotpot" / "flat"
     (run / "eval").mkdir(parents=True)
     (run / "train_summary.json").write_text(json.dumps({"step": 12000}))
-    saved = _compose(eval_overrides("hotpot", "flat", tmp_path, 20, 1))
+    saved = compose_recipe(eval_overrides("hotpot", "flat", tmp_path, 20, 1))
     summaries = {"flat": {"Hotpot": {"episodes": 20}}}
     (run / "eval" / "report.json").write_text(json.dumps({"summaries": summaries, "config": saved}))
     assert _evaluated(run, 20, expected([]))
