@@ -81,6 +81,9 @@ def _main(cfg: DictConfig) -> None:
     )
     timings["collect_s"] = run_jobs([collect], [root / "logs" / "collect.log"], 1, "collection")
     print(f"      done in {timings['collect_s']:.0f} s", flush=True)
+    marker = dataset / "collect.json"
+    if not cameras and marker.is_file() and json.loads(marker.read_text()).get("cameras", True):
+        print("      (the dataset was begun with camera frames, so it keeps them)", flush=True)
     if bounded:
         # what the job bound leaves for training, less a reserve for evaluation scaled by how fast
         # this machine runs (a slow machine trains less rather than overrunning the bound)

@@ -13,12 +13,13 @@ collect:
   episodes: 100
   workers: 2
   cameras: auto                            # store camera frames: auto = only when the model reads pixels
-train_minutes: 13.5                        # wall-time budget of each training run (both run at once), at most
+train_minutes: 16                          # wall-time budget of each training run (both run at once), at most:
+                                           # a fast machine trains what the job bound leaves, up to this
 job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
-eval_reserve: 3                            # after collection, less an evaluation reserve: every episode run to
+eval_reserve: 4.5                          # after collection, less an evaluation reserve: every episode run to
                                            # its step limit, each step this many times the flat baseline's
                                            # evaluation step, measured here by two probes side by side
-                                           # (the evaluations cost 1.2-2.3x it: onetwovla.eval.probe)
+                                           # (onetwovla.eval.probe; the evaluations cost 1.2-4.3x it)
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
 eval:
