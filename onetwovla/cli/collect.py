@@ -23,7 +23,8 @@ a LeRobot dataset (paper Sec. 3.2; the simulated stand-in for teleoperated data 
 
 The summary printed at the end gives ``rollout_s_per_step``: the workers' wall time per simulated
 step (failed attempts included), a measure of this machine's speed (docs/results.md compares it
-with the main job's evaluation cost per step; the job's reserve times the expert itself).
+with the main job's evaluation cost per step; the job's reserve comes from an evaluation step it
+measures, ``onetwovla.eval.probe``).
 """
 
 from __future__ import annotations
