@@ -2,8 +2,9 @@
 
 A job that bounds its wall time (``onetwovla-main``) has to reserve its evaluation's time before it
 trains. An env step with a policy in the loop costs the simulation, TorchRL's env and collector
-machinery and the model's calls, and how these compare differs between CPUs (timing the scripted
-expert alone read 0.30-2.13 ms per step on two VMs whose evaluations cost 30 ms per step on one).
+machinery and the model's calls, and how these compare differs between CPUs (the scripted expert
+alone ran 0.30-0.45 ms per step on one 2-core VM and 1.2-2.1 ms on another, whose evaluations cost
+35x and 13-25x that).
 So the measure is the evaluator itself: :func:`eval_step_seconds` trains the flat baseline for one
 step on the job's dataset (an untrained flat model costs what a trained one does: it acts at every
 query, and its calls are the same matmuls) and runs the evaluator on ``num_envs`` envs for
