@@ -74,7 +74,7 @@ def eval_step_seconds(
     for p in procs:
         p.start()
     try:
-        times = [results.get(timeout=600) for _ in procs]
+        times = _gather(results, procs, timeout_s=600.0)
     finally:
         for p in procs:
             p.join(timeout=10)
@@ -85,6 +85,29 @@ def eval_step_seconds(
     if failed:
         raise RuntimeError(f"an evaluation probe failed: {failed[0]}")
     return max(times)
+
+
+def _gather(results, procs, timeout_s: float) -> list:
+    """One result per process; a process that dies without one (killed, out of memory) is an
+    error naming its exit code, not a wait until the timeout."""
+    import queue
+    import time
+
+    out, deadline = [], time.monotonic() + timeout_s
+    while len(out) < len(procs):
+        try:
+            out.append(results.get(timeout=0.5))
+            continue
+        except queue.Empty:
+            pass
+        dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+        if dead:
+            raise RuntimeError(f"an evaluation probe process died (exit code {dead[0]}) before its result")
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"the evaluation probes gave {len(out)} of {len(procs)} results in {timeout_s:g} s"
+            )
+    return out
 
 
 def _worker(recipe, work_dir, steps, num_envs, barrier, results) -> None:

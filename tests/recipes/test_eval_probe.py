@@ -68,3 +68,22 @@ def test_probes_side_by_side_return_the_slower_step(nocam_hotpot, tmp_path):
         eval_step_seconds(missing, tmp_path / "p2", steps=4, num_envs=1, copies=2)
     with pytest.raises(ValueError, match="copies"):
         eval_step_seconds(missing, tmp_path / "p3", copies=0)
+
+
+def test_a_probe_process_that_dies_is_an_error_not_a_wait():
+    import queue
+    from types import SimpleNamespace
+
+    from onetwovla.eval.probe import _gather
+
+    results = queue.Queue()
+    results.put(0.005)
+    alive, killed = SimpleNamespace(exitcode=None), SimpleNamespace(exitcode=-9)
+    with pytest.raises(RuntimeError, match=r"died \(exit code -9\)"):
+        _gather(results, [alive, killed], timeout_s=60.0)
+    results.put(0.005)
+    with pytest.raises(TimeoutError, match="1 of 2 results in 0.2 s"):
+        _gather(results, [alive, alive], timeout_s=0.2)
+    results.put(0.004)
+    results.put(0.006)
+    assert _gather(results, [alive, SimpleNamespace(exitcode=0)], timeout_s=5.0) == [0.004, 0.006]
