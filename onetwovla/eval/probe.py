@@ -122,28 +122,21 @@ def _worker(recipe, work_dir, steps, num_envs, barrier, results) -> None:
 
 
 def _probe(recipe: Mapping, work_dir: Path, steps: int, num_envs: int, barrier=None) -> float:
-    from onetwovla.eval.evaluator import EvalConfig, evaluate
-    from onetwovla.eval.recipe import build_policy
+    from onetwovla.eval.evaluator import evaluate
+    from onetwovla.eval.recipe import build_policy, eval_config
     from onetwovla.train.recipe import train_from_recipe
 
     cfg = copy.deepcopy(dict(recipe))
     cfg["run_dir"] = str(work_dir / "flat")
     cfg["threads"] = 1
     cfg["train"] = {**dict(cfg.get("train", {})), **PROBE_TRAIN}
+    cfg["eval"] = {**dict(cfg.get("eval", {})), "episodes": num_envs, "num_envs": num_envs}
+    cfg["eval"].update(max_steps=int(steps), videos=0)
     threads = torch.get_num_threads()
     try:
         train_from_recipe(cfg)
         policy, layout, timing = build_policy(cfg)
-        task = cfg["task"]
-        ecfg = EvalConfig(
-            task=task["name"],
-            episodes=num_envs,
-            num_envs=num_envs,
-            env_kwargs=dict(task.get("eval_env_kwargs", task.get("env_kwargs", {}))),
-            max_steps=int(steps),
-            videos=0,
-            timing=timing,
-        )
+        ecfg = eval_config(cfg, timing)
         if barrier is not None:
             barrier.wait(timeout=600)
         summary, results = evaluate(policy, layout, ecfg)

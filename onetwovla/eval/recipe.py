@@ -88,16 +88,11 @@ def build_policy(cfg: Mapping):
     return policy, layout, method.get("timing", "parallel" if dual else "sequential")
 
 
-def evaluate_from_recipe(cfg: Mapping, progress: bool = False, out_dir: str | Path | None = None):
-    """Evaluate and write the report; returns ``(summary, episode results, report paths)``.
-
-    The report goes to ``out_dir``, else the recipe's ``eval.out_dir``, else ``<run_dir>/eval``
-    (a second evaluation of a run, at another noise scale say, needs its own folder)."""
-    torch.set_num_threads(int(cfg.get("threads", 1)))
-    torch.manual_seed(int(cfg.get("eval", {}).get("torch_seed", 0)))
-    policy, layout, timing = build_policy(cfg)
+def eval_config(cfg: Mapping, timing: str) -> EvalConfig:
+    """The evaluator's settings of a recipe (its ``eval`` block and the task's evaluation env)
+    for a policy of ``timing`` (:func:`build_policy`)."""
     task, ev = cfg["task"], dict(cfg.get("eval", {}))
-    ecfg = EvalConfig(
+    return EvalConfig(
         task=task["name"],
         episodes=int(ev.get("episodes", 10)),
         seed_base=int(ev.get("seed_base", EVAL_SEED_BASE)),
@@ -108,6 +103,18 @@ def evaluate_from_recipe(cfg: Mapping, progress: bool = False, out_dir: str | Pa
         timing=timing,
         exclude_seeds=collection_seeds(task["dataset"]) if task.get("dataset") else (),
     )
+
+
+def evaluate_from_recipe(cfg: Mapping, progress: bool = False, out_dir: str | Path | None = None):
+    """Evaluate and write the report; returns ``(summary, episode results, report paths)``.
+
+    The report goes to ``out_dir``, else the recipe's ``eval.out_dir``, else ``<run_dir>/eval``
+    (a second evaluation of a run, at another noise scale say, needs its own folder)."""
+    torch.set_num_threads(int(cfg.get("threads", 1)))
+    torch.manual_seed(int(cfg.get("eval", {}).get("torch_seed", 0)))
+    policy, layout, timing = build_policy(cfg)
+    task, ev = cfg["task"], dict(cfg.get("eval", {}))
+    ecfg = eval_config(cfg, timing)
     out = Path(out_dir or ev.get("out_dir") or Path(cfg["run_dir"]) / "eval")
     name = cfg["method"]["name"]
     summary, results = evaluate(policy, layout, ecfg, out_dir=out, name=name, progress=progress)
