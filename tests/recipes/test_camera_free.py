@@ -127,7 +127,8 @@ def test_a_dataset_with_frames_resumes_with_them(tmp_path):
     assert json.loads((root / "collect.json").read_text())["cameras"] is True
     ds = DemoDataset(root, cache=False)
     assert ds.cameras == keys.CAMERAS
-    assert ds.arrays()["images.base"].shape[0] == len(ds.arrays()["action"])
+    arrays = ds.arrays()
+    assert arrays["images.base"].shape[0] == len(arrays["action"])
     # the other way round is a real change of settings: refused, naming the folder
     bare = tmp_path / "bare"
     collect_hotpot(bare, episodes=1, cameras=False)
