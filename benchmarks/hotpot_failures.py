@@ -17,7 +17,9 @@ count and the failed ingredient. Each failed episode then gets one stage, the fi
 Also, over all episodes: missed ingredient grasps and how many of them were recovered (the
 ingredient went into the strainer after the miss), false finishes, and where the gripper closed
 at each miss relative to the grasp point (the strainer handle's or the ingredient's): the median
-horizontal distance and height (the gripper captures within 2.2 cm both ways).
+horizontal distance and height (the gripper captures within 2.2 cm both ways); and every close on
+nothing beside an ingredient, retries included, measured from the ingredient and from its plate's
+centre (a retry that returns to the plate rather than to an ingredient that slid off its centre).
 
     MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
         [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1]
@@ -66,6 +68,10 @@ class TaskLog(gym.Wrapper):
     logs: dict[int, list[tuple]] = {}
     miss_offsets: dict[int, list[tuple[str, float, float]]] = {}
     """Per seed: ``(handle | ingredient, horizontal cm, height cm)`` of the gripper at each miss."""
+    empty_closes: dict[int, list[tuple[float, float]]] = {}
+    """Per seed, every close on nothing within 7 cm (horizontally) of an ingredient still on its
+    plate, retries included: the gripper's horizontal distance (cm) from that ingredient's grasp
+    point and from its plate's centre."""
 
     def reset(self, **kwargs):
         out = super().reset(**kwargs)
@@ -74,6 +80,8 @@ class TaskLog(gym.Wrapper):
         self._rows.clear()
         self._offsets = TaskLog.miss_offsets.setdefault(-1 if seed is None else int(seed), [])
         self._offsets.clear()
+        self._closes = TaskLog.empty_closes.setdefault(-1 if seed is None else int(seed), [])
+        self._closes.clear()
         self._t, self._last = 0, None
         return out
 
@@ -95,10 +103,26 @@ class TaskLog(gym.Wrapper):
             self._offsets.append(
                 ("handle" if food is None else "ingredient", float(np.hypot(*d[:2])), float(d[2]))
             )
+        if any(ev.get("type") == "closed_empty" for ev in out[-1].get("events", ())):
+            self._log_empty_close(u)
         if row != self._last:
             self._rows.append((self._t, *row))
             self._last = row
         return out
+
+    def _log_empty_close(self, u) -> None:
+        from onetwovla.envs.tasks.hotpot import INGREDIENTS
+
+        ee = u.ee_pos[:2]
+        near = [
+            (float(np.hypot(*(ee - u.objects[k].grasp_point()[:2]))), k)
+            for k in INGREDIENTS
+            if k in u.objects and k not in u.in_strainer
+        ]
+        if near and min(near)[0] < 0.07:
+            d, k = min(near)
+            plate = u.objects[f"plate_{k}"].pos[:2]
+            self._closes.append((100.0 * d, 100.0 * float(np.hypot(*(ee - plate)))))
 
 
 def classify(rows: Sequence[tuple], success: bool, claimed_finished: bool) -> tuple[str | None, int, int]:
@@ -136,6 +160,10 @@ def classify(rows: Sequence[tuple], success: bool, claimed_finished: bool) -> tu
     return stage, misses, recovered
 
 
+def med(values: Sequence[float]) -> str:
+    return f"{np.median(values):.1f}" if len(values) else "-"
+
+
 def run_one(run: str, method: str, args) -> dict:
     from onetwovla.eval import EvalConfig, evaluate
     from onetwovla.eval.evaluator import collection_seeds
@@ -154,11 +182,14 @@ def run_one(run: str, method: str, args) -> dict:
         exclude_seeds=collection_seeds(args.dataset) if args.dataset else (),
     )
     out = {s: 0 for s in STAGES}
-    out.update(episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[], offsets=[])
+    out.update(
+        episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[], offsets=[], closes=[]
+    )
     for torch_seed in args.torch_seeds:
         torch.manual_seed(torch_seed)
         TaskLog.logs.clear()
         TaskLog.miss_offsets.clear()
+        TaskLog.empty_closes.clear()
         _, results = evaluate(policy, layout, cfg, wrappers=[TaskLog])
         out["episodes"] += len(results)
         out["per_seed"].append(sum(r.success for r in results))
@@ -171,6 +202,7 @@ def run_one(run: str, method: str, args) -> dict:
             if stage is not None:
                 out[stage] += 1
             out["offsets"] += TaskLog.miss_offsets.get(r.seed, [])
+            out["closes"] += TaskLog.empty_closes.get(r.seed, [])
     return out
 
 
@@ -197,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(1)
     rep = Report("hotpot_failures", args.out_dir)
     rep.add(*header_lines("Hotpot: the stage each failed episode failed at"))
-    rows, offset_rows = [], []
+    rows, offset_rows, close_rows = [], [], []
     for spec in args.runs:
         label, _, rest = spec.partition("=")
         run, _, method = rest.partition(":")
@@ -217,13 +249,25 @@ def main(argv: Sequence[str] | None = None) -> None:
         for kind in ("handle", "ingredient"):
             xy = [o[1] for o in s["offsets"] if o[0] == kind]
             z = [o[2] for o in s["offsets"] if o[0] == kind]
-            med = lambda v: f"{np.median(v):.1f}" if v else "-"  # noqa: E731
             offset_rows.append([label, kind, len(xy), med(xy), med(z)])
+        food = [c[0] for c in s["closes"]]
+        plate = [c[1] for c in s["closes"]]
+        closer = sum(p < f for f, p in s["closes"])
+        close_rows.append([label, len(food), med(food), med(plate), closer])
     rep.table(
         ["run", "success (per torch seed)", *STAGES, "ingredient misses recovered", "false finishes"], rows
     )
     rep.add("Where the gripper closed at the misses, from the grasp point (median, cm; height + above):")
     rep.table(["run", "missed grasp", "misses", "horizontal", "height"], offset_rows)
+    rep.add(
+        "Every close on nothing beside an ingredient still on its plate (retries included): the "
+        "gripper's horizontal distance from the ingredient's grasp point and from its plate's centre "
+        "(median, cm), and how many closes lay nearer the plate's centre than the ingredient:"
+    )
+    rep.table(
+        ["run", "empty closes", "from the ingredient", "from its plate's centre", "nearer the plate"],
+        close_rows,
+    )
     rep.write()
 
 

@@ -21,7 +21,8 @@ eval_reserve: 4.5                          # after collection, less an evaluatio
                                            # evaluation step, measured here by two probes side by side
                                            # (onetwovla.eval.probe; the evaluations cost 1.2-4.3x it)
 train_steps: null                          # a fixed step count instead (the same models on any machine)
-train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=20000]
+# train.steps is a ceiling only: the wall-time budget decides (20000 bound flat on a fast 2-core VM)
+train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=100000]
 eval:
   episodes: 20
   videos: 2

@@ -238,13 +238,14 @@ def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
         if isinstance(c, str):
             if object_dim != len(OBJECT_COLUMNS):
                 raise ValueError(
-                    f"model.overrides.reference_blank_columns: column {c!r} is named after the "
+                    f"reference_blank_columns (the method file's model_overrides, or "
+                    f"+model.overrides.reference_blank_columns): column {c!r} is named after the "
                     f"simulator's {len(OBJECT_COLUMNS)}-column object rows, but the dataset's rows "
-                    f"have {object_dim} columns; give indices instead"
+                    f"have {object_dim} columns; give indices instead, or [] to keep whole reference rows"
                 )
             if c not in OBJECT_COLUMNS:
                 raise ValueError(
-                    f"model.overrides.reference_blank_columns: no object-row column {c!r} "
+                    f"reference_blank_columns: no object-row column {c!r} "
                     f"(columns: {', '.join(OBJECT_COLUMNS)})"
                 )
             out.append(OBJECT_COLUMNS.index(c))

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -168,3 +169,25 @@ def test_env_kwargs_casts_numbers_and_names_a_bad_option():
     }
     with pytest.raises(ValueError, match="food_miss_prob"):
         env_kwargs(["food_miss_prob"])
+
+
+def test_reference_sensitivity_moves_only_the_chosen_visible_rows():
+    from reference_sensitivity import _shifted, next_grasped
+
+    rows = torch.zeros(1, 3, 6)
+    rows[0, :2, 1] = 1.0  # rows 0 and 1 visible, row 2 hidden (all zero)
+    rows[0, :2, 2] = torch.tensor([0.1, 0.2])
+    out = _shifted(rows, 0.5, (2, 4))
+    assert out[0, :2, 2].tolist() == pytest.approx([0.6, 0.7]) and out[0, :2, 4].tolist() == [0.5, 0.5]
+    assert out[0, 2].abs().sum() == 0  # a hidden row stays empty
+    only = _shifted(rows, 0.5, (2,), torch.tensor([[False, True, True]]))
+    assert only[0, :, 2].tolist() == pytest.approx([0.1, 0.7, 0.0])
+    assert rows[0, 0, 2].item() == pytest.approx(0.1)  # the input is left as it was
+
+    class Src:  # two episodes: rows held at frames 2 (row 1) and 4 (row 0); nothing in the second
+        objects = np.zeros((8, 2, 3))
+        bounds = np.array([[0, 6], [6, 8]])
+
+    Src.objects[2, 1, 2] = 1.0
+    Src.objects[4, 0, 2] = 1.0
+    assert next_grasped(Src, 2).tolist() == [1, 1, 1, 0, 0, -1, -1, -1]
