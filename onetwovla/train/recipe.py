@@ -238,8 +238,8 @@ def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
         if isinstance(c, str):
             if object_dim != len(OBJECT_COLUMNS):
                 raise ValueError(
-                    f"reference_blank_columns (the method file's model_overrides, or "
-                    f"+model.overrides.reference_blank_columns): column {c!r} is named after the "
+                    f"reference_blank_columns (+model.overrides.reference_blank_columns, or a method "
+                    f"file's model_overrides): column {c!r} is named after the "
                     f"simulator's {len(OBJECT_COLUMNS)}-column object rows, but the dataset's rows "
                     f"have {object_dim} columns; give indices instead, or [] to keep whole reference rows"
                 )

@@ -10,7 +10,6 @@ import torch
 from recipe_helpers import METHODS, TASKS, TINY, compose
 
 from onetwovla.data.samples import TrainingSampler
-from onetwovla.envs.base import OBJECT_COLUMNS
 from onetwovla.eval.recipe import evaluate_from_recipe
 from onetwovla.train.config import TrainConfig
 from onetwovla.train.recipe import train_from_recipe
@@ -87,11 +86,7 @@ def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, 
 def test_baselines_keep_pi0s_layout_without_state_token_or_reference_frame():
     from onetwovla.train.recipe import model_overrides
 
-    # tiny's default: no token; reference rows without their pose (OneTwoVLA's method file)
-    pose = ["x", "y", "z", "yaw_sin", "yaw_cos", "tilt", "held", "grasp_dx", "grasp_dy", "grasp_dz"]
-    assert model_overrides(compose(["method=onetwovla"])) == {"reference_blank_columns": pose}
-    whole = compose(["method=onetwovla", "+model.overrides.reference_blank_columns=[]"])
-    assert model_overrides(whole) == {"reference_blank_columns": []}
+    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: no token, references
     for method in ("flat", "dual_system"):
         pi0 = {"state_token": False, "use_reference": False}
         assert model_overrides(compose([f"method={method}"])) == pi0
@@ -119,20 +114,8 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
         saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
         assert saved["state_token"] is False  # pi0's layout in every method unless overridden
         assert saved["use_reference"] is (method == "onetwovla")  # the baselines have no reference frame
-        if method == "onetwovla":  # the reference rows keep no pose: the columns are the simulator's
-            blank = [OBJECT_COLUMNS[i] for i in saved["reference_blank_columns"]]
-            assert blank == [
-                "x",
-                "y",
-                "z",
-                "yaw_sin",
-                "yaw_cos",
-                "tilt",
-                "held",
-                "grasp_dx",
-                "grasp_dy",
-                "grasp_dz",
-            ]
+        if method == "onetwovla":  # whole reference rows unless a column is named
+            assert saved["reference_blank_columns"] == []
         meta = json.loads((res.checkpoint / "model" / "policy.json").read_text())
         rules = meta["sample"]["supervision"]  # the checkpoint records the rules that trained it
         assert rules["prefix_mode"] == meta["prefix_mode"]

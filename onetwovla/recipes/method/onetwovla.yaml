@@ -4,17 +4,14 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # +model.overrides.state_token=true puts s_t in the prefix too: the decision then sees a grasp that
 # closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
 # help and it reads a missed strainer grasp as the end of the task (docs/results.md).
-# The reference rows (the object rows of the latest reasoning step) keep which objects were
-# visible and what they look like, without their pose or the columns measured from the gripper:
-# with the exact positions in the snapshot as well as in the current rows, OneTwoVLA's retries
-# after a missed grasp recovered 1 of 20 misses on hotpot_regrasp, without them 9/24 and 12/26 (two
-# training seeds; Hotpot 34/40 against 30/40; docs/results.md, "The reference rows without their
-# pose"). +model.overrides.reference_blank_columns=[] keeps whole reference rows (the paper's
-# reference images carry everything); a dataset whose object rows are not the simulator's names
-# its columns by index. +sample.supervision.history_floor_at_reference=false trains on the full
-# proprio history (the authors' rule; it did not help beyond the spread of training seeds).
-model_overrides:
-  reference_blank_columns: [x, y, z, yaw_sin, yaw_cos, tilt, held, grasp_dx, grasp_dy, grasp_dz]
+# "+model.overrides.reference_blank_columns=[x,y,z,yaw_sin,yaw_cos,tilt,held,grasp_dx,grasp_dy,grasp_dz]"
+# leaves the pose and the columns measured from the gripper out of the reference rows (they keep
+# which objects were visible and what they look like). On hotpot_regrasp it took OneTwoVLA from
+# 1/20 to 5/20 and 6/20 (two training seeds; 9/24 and 12/26 misses recovered against 1/20), on
+# Hotpot 34/40 against 30/40, but on hotpot_hri to 2/20 and 5/20 (the request carried out in 4 and
+# 8 of 20) against 16/20 (19 of 19) with whole rows, so whole rows stay (docs/results.md, "The
+# reference rows without their pose"). +sample.supervision.history_floor_at_reference=false trains
+# on the full proprio history (the authors' rule; it did not help beyond the spread of training seeds).
 # flow_draws K: K flow-matching draws per sample beside one prefix pass (1, as pi0; in equal wall
 # time on Hotpot 4 did not help: docs/results.md, "Several flow draws per sample").
 loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_passes: true, flow_draws: 1}
