@@ -230,3 +230,38 @@ def policy_episodes(
             yield holder[0]
         finally:
             env.close()
+
+
+def run_on_dataset(run: str, dataset: str, task: str, overrides: Sequence[str] = (), split: str = "val"):
+    """A trained OneTwoVLA run and the training samples of a dataset's episodes, as it was trained:
+    ``(model, source, sampler)``. The recipe is composed with ``task`` and ``overrides`` (the
+    task file's supervision rules, any ``sample.*`` the run was trained with); the validation
+    split follows the run's training seed (its ``train_config.json``); ``split`` is ``"val"``
+    (the held-out episodes) or ``"train"``."""
+    import json
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from onetwovla.data.samples import FrameSource, TrainingSampler
+    from onetwovla.data.tokenizer import OneTwoTokenizer
+    from onetwovla.modules import OneTwoVLA
+    from onetwovla.train.checkpoint import deployable_model_dir
+    from onetwovla.train.recipe import _sample_config, split_source
+
+    recipes = Path(__file__).resolve().parents[1] / "recipes"
+    with initialize_config_dir(config_dir=str(recipes), version_base=None):
+        cfg = OmegaConf.to_container(
+            compose("config", overrides=[f"task={task}", "method=onetwovla", *overrides]), resolve=True
+        )
+    model_dir = deployable_model_dir(run)
+    model = OneTwoVLA.from_pretrained(model_dir).eval()
+    tok = OneTwoTokenizer.load(model_dir / "tokenizer")
+    seed = int(cfg.get("train", {}).get("seed", 0))
+    train_cfg = Path(run) / "train_config.json"
+    if train_cfg.is_file():
+        seed = int(json.loads(train_cfg.read_text()).get("seed", seed))
+    val_fraction = float(cfg.get("val_fraction", 0.1))
+    train_src, val_src = split_source(FrameSource.from_dataset(dataset), val_fraction, seed)
+    src = val_src if split == "val" and val_src is not None else train_src
+    return model, src, TrainingSampler([src], tok, _sample_config(cfg, "reasoning", seed))

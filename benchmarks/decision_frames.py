@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import os
 import sys
 from pathlib import Path
@@ -36,7 +35,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines  # noqa: E402
+from bench_common import RESULTS_DIR, Report, header_lines, run_on_dataset  # noqa: E402
 
 FAILURE_MARK = "But I "  # how the tasks' scene descriptions state a failure (envs/tasks/*.py)
 GROUPS = {"REASON": "stale", "ACT_STALE": "stale", "ACT_FRESH": "fresh", "ACT": "before"}
@@ -71,34 +70,10 @@ def p_bor_by_case(
 ):
     """``{(kind, group): [P(BOR), ...]}`` with group ``before`` / ``stale`` / ``fresh``, and the
     number of intervals per kind."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
     from onetwovla.data import keys
-    from onetwovla.data.samples import FrameSource, TrainingSampler
     from onetwovla.data.supervision import Case
-    from onetwovla.data.tokenizer import OneTwoTokenizer
-    from onetwovla.modules import OneTwoVLA
-    from onetwovla.train.checkpoint import deployable_model_dir
-    from onetwovla.train.recipe import _sample_config, split_source
 
-    recipes = Path(__file__).resolve().parents[1] / "recipes"
-    with initialize_config_dir(config_dir=str(recipes), version_base=None):
-        cfg = OmegaConf.to_container(
-            compose("config", overrides=[f"task={task}", "method=onetwovla", *overrides]), resolve=True
-        )
-    model_dir = deployable_model_dir(run)
-    model = OneTwoVLA.from_pretrained(model_dir).eval()
-    tok = OneTwoTokenizer.load(model_dir / "tokenizer")
-    # the validation split follows the run's training seed (its train_config.json)
-    seed = int(cfg.get("train", {}).get("seed", 0))
-    train_cfg = Path(run) / "train_config.json"
-    if train_cfg.is_file():
-        seed = int(json.loads(train_cfg.read_text()).get("seed", seed))
-    val_fraction = float(cfg.get("val_fraction", 0.1))
-    train_src, val_src = split_source(FrameSource.from_dataset(dataset), val_fraction, seed)
-    src = val_src if split == "val" and val_src is not None else train_src
-    sampler = TrainingSampler([src], tok, _sample_config(cfg, "reasoning", seed))
+    model, src, sampler = run_on_dataset(run, dataset, task, overrides, split)
     rows = frames_around(src.annotations, src.bounds, before)
     out: dict[tuple[str, str], list[float]] = collections.defaultdict(list)
     for (kind, _), rr in sorted(rows.items()):

@@ -26,7 +26,6 @@ moving it alone, or every other row alone, tells which rows the approach follows
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
@@ -38,7 +37,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines  # noqa: E402
+from bench_common import RESULTS_DIR, Report, header_lines, run_on_dataset  # noqa: E402
 
 VARIANTS = ("current", "reference", "target", "others")
 PHASES = ("approach, far", "approach, above", "approach, at the object", "carry")
@@ -78,37 +77,13 @@ def responses(
     run: str, dataset: str, task: str, overrides: list[str], split: str, shift: float, max_frames: int
 ):
     """``{(phase, variant): [end-point x response / shift, ...]}`` and the number of frames per phase."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
     from onetwovla.data import keys
-    from onetwovla.data.samples import FrameSource, TrainingSampler
     from onetwovla.data.supervision import Case
-    from onetwovla.data.tokenizer import OneTwoTokenizer
     from onetwovla.envs.base import OBJECT_COLUMNS
-    from onetwovla.modules import OneTwoVLA
-    from onetwovla.train.checkpoint import deployable_model_dir
-    from onetwovla.train.recipe import _sample_config, split_source
 
-    recipes = Path(__file__).resolve().parents[1] / "recipes"
-    with initialize_config_dir(config_dir=str(recipes), version_base=None):
-        cfg = OmegaConf.to_container(
-            compose("config", overrides=[f"task={task}", "method=onetwovla", *overrides]), resolve=True
-        )
-    model_dir = deployable_model_dir(run)
-    model = OneTwoVLA.from_pretrained(model_dir).eval()
+    model, src, sampler = run_on_dataset(run, dataset, task, overrides, split)
     if not model.config.use_reference:
         raise SystemExit(f"{run}: the model has no reference frame (use_reference: false)")
-    tok = OneTwoTokenizer.load(model_dir / "tokenizer")
-    seed = int(cfg.get("train", {}).get("seed", 0))
-    train_cfg = Path(run) / "train_config.json"
-    if train_cfg.is_file():
-        seed = int(json.loads(train_cfg.read_text()).get("seed", seed))
-    train_src, val_src = split_source(
-        FrameSource.from_dataset(dataset), float(cfg.get("val_fraction", 0.1)), seed
-    )
-    src = val_src if split == "val" and val_src is not None else train_src
-    sampler = TrainingSampler([src], tok, _sample_config(cfg, "reasoning", seed))
     acting = [
         s + t
         for ann, (s, _) in zip(src.annotations, src.bounds)
