@@ -232,6 +232,18 @@ def policy_episodes(
             env.close()
 
 
+def add_run_dataset_args(p) -> None:
+    """The arguments of a script that reads trained OneTwoVLA runs on a dataset's frames
+    (:func:`run_on_dataset`): ``label=RUN ...``, ``--dataset``, ``--task``, ``--override``, ``--split``."""
+    p.add_argument("runs", nargs="+", help="label=RUN (a OneTwoVLA run or checkpoint folder)")
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--task", default="hotpot_regrasp", help="recipe task file the runs were trained with")
+    p.add_argument(
+        "--override", action="append", default=[], help="recipe override the runs were trained with"
+    )
+    p.add_argument("--split", choices=("val", "train"), default="val")
+
+
 def run_on_dataset(run: str, dataset: str, task: str, overrides: Sequence[str] = (), split: str = "val"):
     """A trained OneTwoVLA run and the training samples of a dataset's episodes, as it was trained:
     ``(model, source, sampler)``. The recipe is composed with ``task`` and ``overrides`` (the

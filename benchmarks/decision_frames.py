@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines, run_on_dataset  # noqa: E402
+from bench_common import RESULTS_DIR, Report, add_run_dataset_args, header_lines, run_on_dataset  # noqa: E402
 
 FAILURE_MARK = "But I "  # how the tasks' scene descriptions state a failure (envs/tasks/*.py)
 GROUPS = {"REASON": "stale", "ACT_STALE": "stale", "ACT_FRESH": "fresh", "ACT": "before"}
@@ -98,13 +98,7 @@ def _cell(values: list[float]) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="label=RUN (a run or checkpoint folder)")
-    p.add_argument("--dataset", required=True)
-    p.add_argument("--task", default="hotpot_regrasp", help="recipe task file the runs were trained with")
-    p.add_argument(
-        "--override", action="append", default=[], help="recipe override the runs were trained with"
-    )
-    p.add_argument("--split", choices=("val", "train"), default="val")
+    add_run_dataset_args(p)
     p.add_argument("--before", type=int, default=4, help="acting frames before each interval")
     p.add_argument("--repeats", type=int, default=4, help="draws of the supervision case per frame")
     p.add_argument("--threads", type=int, default=1)

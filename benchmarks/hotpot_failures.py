@@ -76,12 +76,12 @@ class TaskLog(gym.Wrapper):
     def reset(self, **kwargs):
         out = super().reset(**kwargs)
         seed = kwargs.get("seed")  # None on the env's first, spec-checking reset
-        self._rows = TaskLog.logs.setdefault(-1 if seed is None else int(seed), [])
-        self._rows.clear()
-        self._offsets = TaskLog.miss_offsets.setdefault(-1 if seed is None else int(seed), [])
-        self._offsets.clear()
-        self._closes = TaskLog.empty_closes.setdefault(-1 if seed is None else int(seed), [])
-        self._closes.clear()
+        key = -1 if seed is None else int(seed)
+        self._rows = TaskLog.logs.setdefault(key, [])
+        self._offsets = TaskLog.miss_offsets.setdefault(key, [])
+        self._closes = TaskLog.empty_closes.setdefault(key, [])
+        for log in (self._rows, self._offsets, self._closes):
+            log.clear()
         self._t, self._last = 0, None
         return out
 

@@ -15,7 +15,8 @@ from zero noise) moves along x, as a fraction of the shift. A policy that tracks
 moves with the current rows and not with the reference. Frames are
 split by phase: ``approach`` while nothing is held (``far``; ``above``, the gripper within 5 cm
 horizontally of the next grasp point and at least 3 cm above it; ``at the object``, lower) and
-``carry`` (an object held). The object grasped next is read off the episode (the row held next);
+``carry`` (an object held); frames with nothing held and nothing grasped later in the episode are
+``nothing to grasp``. The object grasped next is read off the episode (the row held next);
 moving it alone, or every other row alone, tells which rows the approach follows. No simulator.
 
     python benchmarks/reference_sensitivity.py label=RUN [label=RUN ...] --dataset DIR
@@ -37,10 +38,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines, run_on_dataset  # noqa: E402
+from bench_common import RESULTS_DIR, Report, add_run_dataset_args, header_lines, run_on_dataset  # noqa: E402
 
 VARIANTS = ("current", "reference", "target", "others")
-PHASES = ("approach, far", "approach, above", "approach, at the object", "carry")
+PHASES = ("approach, far", "approach, above", "approach, at the object", "carry", "nothing to grasp")
 NEAR = 0.05  # metres: the gripper within this horizontal distance of the next grasp point ...
 ABOVE = 0.03  # ... and at least this high above it ("above"), or lower ("at the object")
 
@@ -123,14 +124,15 @@ def responses(
         reach = torch.linalg.vector_norm(obj[..., col["grasp_dx"] : col["grasp_dx"] + 2], dim=-1)
         has_target = (tgt >= 0) & ~carrying
         t_idx = tgt.clamp_min(0)
-        t_visible = visible[torch.arange(len(tgt)), t_idx] & has_target
         ar = torch.arange(len(tgt))
+        t_visible = visible[ar, t_idx] & has_target
         near = (reach[ar, t_idx] < NEAR).numpy()
         above = (-obj[ar, t_idx, col["grasp_dz"]] >= ABOVE).numpy()  # grasp_d = grasp point - gripper
+        approach = np.where(
+            near, np.where(above, "approach, above", "approach, at the object"), "approach, far"
+        )
         phase = np.where(
-            carrying.numpy(),
-            "carry",
-            np.where(near, np.where(above, "approach, above", "approach, at the object"), "approach, far"),
+            carrying.numpy(), "carry", np.where(has_target.numpy(), approach, "nothing to grasp")
         )
         one = torch.nn.functional.one_hot(t_idx, obj.shape[1]).bool() & t_visible[:, None]
         base = end_x(batch)
@@ -154,13 +156,7 @@ def responses(
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="label=RUN (a OneTwoVLA run or checkpoint folder)")
-    p.add_argument("--dataset", required=True)
-    p.add_argument("--task", default="hotpot_regrasp", help="recipe task file the runs were trained with")
-    p.add_argument(
-        "--override", action="append", default=[], help="recipe override the runs were trained with"
-    )
-    p.add_argument("--split", choices=("val", "train"), default="val")
+    add_run_dataset_args(p)
     p.add_argument("--shift", type=float, default=0.035, help="metres along x")
     p.add_argument("--max-frames", type=int, default=1024)
     p.add_argument("--threads", type=int, default=1)
