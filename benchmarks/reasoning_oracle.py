@@ -19,6 +19,7 @@ episode (the env attaches an object within 2.2 cm).
 
     MUJOCO_GL=egl python benchmarks/reasoning_oracle.py onetwovla=RUN [flat=RUN] [--task Hotpot]
         [--episodes 20] [--modes generated,oracle,swapped] [--kinds start,subtask] [--seed-base 1000000]
+        [--env key=value ...]
 
 The default ``--kinds`` leave out ``failure`` points: a policy trained without failures in its
 data has never seen a failure reasoning. Writes ``reasoning_oracle.md`` under ``--out-dir``.
@@ -40,7 +41,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, header_lines, load_policy, policy_episodes  # noqa: E402
+from bench_common import RESULTS_DIR, Report, env_kwargs, header_lines, load_policy, policy_episodes  # noqa: E402
 
 SWAPS = {
     "top-left": "bottom-right",
@@ -110,7 +111,15 @@ class OracleReasoning:
         return [text], [len(text.split())]
 
 
-def run_mode(run: str, method: str, mode: str, task: str, seeds: list[int], kinds: tuple[str, ...]) -> dict:
+def run_mode(
+    run: str,
+    method: str,
+    mode: str,
+    task: str,
+    seeds: list[int],
+    kinds: tuple[str, ...],
+    env: dict | None = None,
+) -> dict:
     policy, layout = load_policy(run, method, task)
     backend = policy.backend
     oracle = None
@@ -125,7 +134,7 @@ def run_mode(run: str, method: str, mode: str, task: str, seeds: list[int], kind
         return probe
 
     success, grasps, empty, first = 0, 0, 0, []
-    for probe in policy_episodes(policy, layout, task, seeds, wrap, seed_torch=True):
+    for probe in policy_episodes(policy, layout, task, seeds, wrap, seed_torch=True, env_kwargs=env):
         success += int(bool(probe.unwrapped.success))
         grasps += sum(ok for ok, _ in probe.closes)
         empty += sum(not ok for ok, _ in probe.closes)
@@ -148,9 +157,14 @@ def main() -> None:
     p.add_argument("--seed-base", type=int, default=1_000_000)
     p.add_argument("--modes", default="generated,oracle,swapped")
     p.add_argument("--kinds", default="start,subtask", help="reasoning points the oracle answers at")
+    p.add_argument("--env", action="append", default=[], help="env switch key=value (repeatable)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args()
+    try:
+        env = env_kwargs(args.env)
+    except ValueError as e:
+        p.error(str(e))
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]
     kinds = tuple(k for k in args.kinds.split(",") if k)
@@ -159,7 +173,7 @@ def main() -> None:
         *header_lines("Closed loop with the policy's own reasoning vs the simulator's"),
         "",
         f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}; "
-        f"oracle reasoning points: {', '.join(kinds)}",
+        f"oracle reasoning points: {', '.join(kinds)}; env switches {env or 'none'}",
         "",
         "| method | run | reasoning | success | grasps | empty closes | first close, median xy offset (cm) |",
         "|---|---|---|---|---|---|---|",
@@ -172,7 +186,7 @@ def main() -> None:
         for mode in modes:
             if mode not in ("generated", "oracle", "swapped", "flat"):
                 p.error(f"unknown mode {mode!r}")
-            r = run_mode(run, method, mode, args.task, seeds, kinds)
+            r = run_mode(run, method, mode, args.task, seeds, kinds, env)
             rep.add(
                 f"| {method} | {run} | {mode} | {r['success']}/{r['episodes']} | {r['grasps']} "
                 f"| {r['empty']} | {r['first_close_cm']:.1f} |"

@@ -12,7 +12,8 @@ objects by ``--shift`` metres along x (the position column and the gripper-relat
 object grasped next alone (current rows), and every other object alone (current rows); and reads
 how far the end point of the predicted chunk (its summed position deltas, the flow integrated
 from zero noise) moves along x, as a fraction of the shift. A policy that tracks the objects
-moves with the current rows and not with the reference. Frames are
+moves with the current rows and not with the reference (a model without a reference frame, the
+flat baseline, gets the other three). Frames are
 split by phase: ``approach`` while nothing is held (``far``; ``above``, the gripper within 5 cm
 horizontally of the next grasp point and at least 3 cm above it; ``at the object``, lower) and
 ``carry`` (an object held); frames with nothing held and nothing grasped later in the episode are
@@ -83,8 +84,8 @@ def responses(
     from onetwovla.envs.base import OBJECT_COLUMNS
 
     model, src, sampler = run_on_dataset(run, dataset, task, overrides, split)
-    if not model.config.use_reference:
-        raise SystemExit(f"{run}: the model has no reference frame (use_reference: false)")
+    # a model without a reference frame (the flat baseline) answers the other three
+    variants = VARIANTS if model.config.use_reference else tuple(v for v in VARIANTS if v != "reference")
     acting = [
         s + t
         for ann, (s, _) in zip(src.annotations, src.bounds)
@@ -136,7 +137,7 @@ def responses(
         )
         one = torch.nn.functional.one_hot(t_idx, obj.shape[1]).bool() & t_visible[:, None]
         base = end_x(batch)
-        for variant in VARIANTS:
+        for variant in variants:
             td = batch.clone()
             if variant == "current":
                 td[keys.OBJECTS] = _shifted(obj, shift, columns)

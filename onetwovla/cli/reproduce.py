@@ -54,9 +54,14 @@ def _eval_settings(cfg: dict) -> dict:
     }
 
 
-def _trained(run: Path, steps: int | None) -> bool:
-    """Whether ``run`` holds a finished training; with a fixed step count, one of that many steps
-    (a run of another length under the same root is an error, not silently reused)."""
+def _trained(run: Path, steps: int | None, settings: dict | None = None) -> bool:
+    """Whether ``run`` holds a finished training; with a fixed step count, one of that many steps,
+    and with ``settings`` (:func:`onetwovla.train.recipe.training_settings` of the recipe the study
+    would train), one its recipe file says was trained with them. A run of another length or other
+    settings under the same root is an error, not silently reused; a run without a recipe file
+    (older) is judged by its steps alone."""
+    from onetwovla.train.recipe import RECIPE_FILE, training_settings
+
     summary = run / "train_summary.json"
     if not summary.is_file():
         return False
@@ -66,7 +71,28 @@ def _trained(run: Path, steps: int | None) -> bool:
             f"{summary}: a run of {done} steps, but this study trains {int(steps)}: "
             "give the study another root, or remove that run"
         )
+    recipe = run / RECIPE_FILE
+    if settings is not None and recipe.is_file():
+        saved = training_settings(json.loads(recipe.read_text()))
+        # compared through JSON, as saved (tuples become lists)
+        wanted = json.loads(json.dumps(settings, default=str))
+        diff = _differences(saved, wanted)
+        if diff:
+            raise SystemExit(
+                f"{recipe}: a run trained with other settings than this study's ({'; '.join(diff[:4])}): "
+                "give the study another root, or remove that run"
+            )
     return True
+
+
+def _differences(saved, wanted, path: str = "") -> list[str]:
+    """Where two nested settings differ, as ``key: saved -> wanted``."""
+    if isinstance(saved, dict) and isinstance(wanted, dict):
+        out = []
+        for k in sorted(set(saved) | set(wanted), key=str):
+            out += _differences(saved.get(k), wanted.get(k), f"{path}.{k}" if path else str(k))
+        return out
+    return [] if saved == wanted else [f"{path}: {saved!r} -> {wanted!r}"]
 
 
 def _evaluated(run: Path, episodes: int, settings: dict | None = None) -> bool:
@@ -118,6 +144,7 @@ def capability_table(rows: dict[str, dict[str, float | None]]) -> str:
 def _main(cfg: DictConfig) -> None:
     from onetwovla.eval.episodes import EpisodeResult
     from onetwovla.eval.report import write_report
+    from onetwovla.train.recipe import training_settings
 
     t0 = time.perf_counter()
     root = Path(cfg.root)
@@ -141,9 +168,12 @@ def _main(cfg: DictConfig) -> None:
     cmds, lgs = [], []
     for tid in tasks:
         for m in order:
-            if _trained(root / tid / m, cfg.train_steps):
+            cmd = train_cmd(tid, m, root, cfg.model_size, budget, overrides)
+            # the recipe this training composes (the overrides after the module's name)
+            settings = training_settings(compose_recipe(cmd[3:]))
+            if _trained(root / tid / m, cfg.train_steps, settings):
                 continue
-            cmds.append(train_cmd(tid, m, root, cfg.model_size, budget, overrides))
+            cmds.append(cmd)
             lgs.append(logs / f"train_{tid}_{m}.log")
     print(f"training {len(cmds)} runs ({size} each, {cfg.max_parallel} at a time)", flush=True)
     timings["train_s"] = run_jobs(cmds, lgs, int(cfg.max_parallel), "training")

@@ -39,6 +39,24 @@ from onetwovla.train.trainer import Trainer, TrainResult
 log = logging.getLogger(__name__)
 
 POLICY_FILE = "policy.json"
+RECIPE_FILE = "recipe.json"  # the resolved recipe of a run's latest launch, in its run folder
+# what the trainer reads of a method file (the rest is inference: policy, backend, timing, dual)
+_METHOD_TRAINING_KEYS = ("name", "prefix_mode", "model_overrides", "loss", "supervision", "vl")
+# train options that size or log a run without changing what its steps compute
+_TRAIN_BOOKKEEPING = (
+    "steps",
+    "time_limit_s",
+    "time_budget_s",
+    "log_every",
+    "val_every",
+    "val_batches",
+    "checkpoint_every",
+    "keep_checkpoints",
+    "logger",
+    "device",
+    "calibration_steps",
+    "recalibrate_every",
+)
 
 
 def corpus(annotations: Iterable[EpisodeAnnotation]) -> list[str]:
@@ -278,6 +296,22 @@ def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:
     return SampleConfig(**s, seed=seed, supervision=SupervisionConfig(**sup))
 
 
+def training_settings(cfg: Mapping) -> dict:
+    """What of a resolved recipe decides the model a training run makes: the dataset, the task's
+    supervision rules, the method's training keys, model, sampling, tokenizer and the optimiser
+    (not how long it runs, nor how it logs). Two runs of equal settings and steps are the same run."""
+    method, task = cfg.get("method", {}), cfg.get("task", {})
+    return {
+        "dataset": task.get("dataset"),
+        "task_supervision": task.get("supervision"),
+        "method": {k: method.get(k) for k in _METHOD_TRAINING_KEYS},
+        "model": cfg.get("model"),
+        "sample": cfg.get("sample"),
+        "train": {k: v for k, v in (cfg.get("train") or {}).items() if k not in _TRAIN_BOOKKEEPING},
+        **{k: cfg.get(k) for k in ("tokenizer", "vocab_size", "object_names", "val_fraction")},
+    }
+
+
 def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     """Build data, tokenizer, model, loss and trainer from ``cfg`` and train (resuming if possible)."""
     from onetwovla.modules import OneTwoVLA, OneTwoVLALoss
@@ -292,6 +326,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
             f"task.dataset {data_dir} does not exist: collect it first (onetwovla-collect)"
         )
     tcfg = TrainConfig.from_dict(dict(cfg.get("train", {})))
+    (run_dir / RECIPE_FILE).write_text(json.dumps(cfg, indent=2, default=str))
     object_names = bool(cfg.get("object_names", False))
 
     size, overrides = cfg.get("model", {}).get("size", "tiny"), model_overrides(cfg)

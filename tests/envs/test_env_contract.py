@@ -187,6 +187,10 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/Hotpot-v0", misalign_prob=2.0)
     with pytest.raises(ValueError, match="food_miss_prob"):
         gym.make("onetwovla/Hotpot-v0", food_miss_prob=-0.1)
+    with pytest.raises(ValueError, match="food_offset"):
+        gym.make("onetwovla/Hotpot-v0", food_offset=0.05)
+    with pytest.raises(ValueError, match="strainer_offset"):
+        gym.make("onetwovla/Hotpot-v0", strainer_offset=-0.01)
     with pytest.raises(ValueError, match="recipe"):
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):

@@ -3,10 +3,12 @@
 import math
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import onetwovla.envs  # noqa: F401
 from onetwovla.envs.rollout import run_expert
+from onetwovla.envs.tasks.hotpot import INGREDIENTS
 
 SEEDS = {"Hotpot": 20, "Cocktail": 8, "TomatoEgg": 8, "GroundingSingle": 20, "GroundingOpenWorld": 20}
 
@@ -56,6 +58,39 @@ def test_hotpot_food_misses_without_injection_change_nothing():
     a = run_expert(gym.make("onetwovla/Hotpot-v0", render_cameras=False), seed=3)
     b = run_expert(gym.make("onetwovla/Hotpot-v0", render_cameras=False, food_miss_prob=0.0), seed=3)
     assert (a.arrays["action"] == b.arrays["action"]).all()
+
+
+def _offsets(env, seeds):
+    """Per-axis offsets of each ingredient from its plate, and of the strainer from the pot, at reset."""
+    food, strainer = [], []
+    for s in seeds:
+        env.reset(seed=s)
+        objs = env.unwrapped.objects
+        food += [objs[k].pos[:2] - objs[f"plate_{k}"].pos[:2] for k in INGREDIENTS]
+        strainer.append(objs["strainer"].pos[:2] - objs["pot"].pos[:2])
+    return np.abs(food), np.abs(strainer)
+
+
+def test_hotpot_layout_offsets_default_and_spread():
+    food, strainer = _offsets(gym.make("onetwovla/Hotpot-v0", render_cameras=False), range(10))
+    assert food.max() <= 0.01 and (strainer == 0).all()
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, food_offset=0.035, strainer_offset=0.03)
+    food, strainer = _offsets(env, range(10))
+    assert 0.025 < food.max() <= 0.035 and 0.02 < strainer.max() <= 0.03
+
+
+def test_hotpot_spread_layouts_are_recovered_and_the_strainer_drifts_towards_the_centre():
+    kw = dict(food_offset=0.035, strainer_offset=0.03, misalign_prob=1.0, food_miss_prob=1.0)
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, **kw)
+    for s in range(3):
+        env.reset(seed=s)
+        u = env.unwrapped
+        off = u.objects["strainer"].pos[1] - u.objects["pot"].pos[1]
+        d = run_expert(env, seed=s)
+        assert d.success, s
+        drift = next(e for e in d.events if e["type"] == "strainer_drifted")
+        assert drift["shift"][1] * off <= 0, (s, off, drift)  # towards the pot's centre, never away
+        assert sum(e["type"] == "failure" for e in d.events) == 1 + len(u.required)
 
 
 def test_tomato_egg_slip_is_recovered_with_a_firm_grasp():

@@ -12,7 +12,7 @@ from recipe_helpers import METHODS, TASKS, TINY, compose
 from onetwovla.data.samples import TrainingSampler
 from onetwovla.eval.recipe import evaluate_from_recipe
 from onetwovla.train.config import TrainConfig
-from onetwovla.train.recipe import train_from_recipe
+from onetwovla.train.recipe import RECIPE_FILE, train_from_recipe, training_settings
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -120,6 +120,8 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
         rules = meta["sample"]["supervision"]  # the checkpoint records the rules that trained it
         assert rules["prefix_mode"] == meta["prefix_mode"]
         assert rules["use_outdated"] is (method != "onetwovla")  # OneTwoVLA's method file sets it off
+        recipe = json.loads((Path(cfg["run_dir"]) / RECIPE_FILE).read_text())  # what the study compares
+        assert training_settings(recipe) == json.loads(json.dumps(training_settings(cfg)))
 
 
 def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):
@@ -332,6 +334,37 @@ def test_reproduction_reuses_only_runs_of_its_own_step_count(tmp_path):
     ):
         _trained(run, 12000)
     assert _trained(run, 3000)
+
+
+def test_reproduction_reuses_only_runs_of_its_own_training_settings(tmp_path):
+    import json
+
+    from onetwovla.cli._jobs import compose_recipe, train_cmd
+    from onetwovla.cli.reproduce import _trained
+    from onetwovla.train.recipe import RECIPE_FILE, training_settings
+
+    def settings(*overrides, budget=None):
+        return training_settings(
+            compose_recipe(train_cmd("hotpot", "onetwovla", tmp_path, "tiny", budget, overrides)[3:])
+        )
+
+    run = tmp_path / "hotpot" / "onetwovla"
+    run.mkdir(parents=True)
+    (run / "train_summary.json").write_text(json.dumps({"step": 12000}))
+    assert _trained(run, 12000, settings())  # no recipe file (an older run): its steps decide
+    saved = compose_recipe(
+        train_cmd("hotpot", "onetwovla", tmp_path, "tiny", None, ["train.steps=12000"])[3:]
+    )
+    (run / RECIPE_FILE).write_text(json.dumps(saved))
+    assert _trained(run, 12000, settings("train.steps=12000"))
+    # how long and how it logs do not change the model; a time budget sizes the same run
+    assert _trained(run, None, settings("train.val_every=50", "train.logger=csv", budget=600.0))
+    assert _trained(run, 12000, settings("method.policy.replan_every=2"))  # inference only
+    for other in ("+model.overrides.state_token=true", "train.batch_size=8", "sample.context_scene=true"):
+        with pytest.raises(SystemExit, match="a run trained with other settings"):
+            _trained(run, 12000, settings(other))
+    with pytest.raises(SystemExit, match=r"model.overrides.state_token: None -> True"):
+        _trained(run, 12000, settings("+model.overrides.state_token=true"))
 
 
 def test_reproduction_reuses_only_evaluations_of_its_own_settings(tmp_path):

@@ -15,7 +15,13 @@ Switches:
   ``failure`` event and a regrasp. A closed gripper that comes up empty next to an ingredient or
   the strainer handle is a failure whether injected or not;
 * ``interaction``: the instruction is "Dip the beef for me."; while the beef cooks the human asks
-  "Could you also dip another vegetable for me?", answers which one after the robot asks.
+  "Could you also dip another vegetable for me?", answers which one after the robot asks;
+* ``food_offset``: how far (m, per axis, uniform) an ingredient may sit from its plate's centre,
+  0.01 by default. At 0.01 the plate's row locates the grasp about as well as the ingredient's own
+  row, which a policy can learn in place of the ingredient's (a slid ingredient then gets grasped
+  where it used to be); a spread as wide as the slide takes that shortcut away;
+* ``strainer_offset``: the same for the strainer in the pot, 0 (centred) by default. With an offset
+  a misaligned strainer drifts towards the pot's centre, so it stays in the pot.
 """
 
 from __future__ import annotations
@@ -77,6 +83,8 @@ class HotpotEnv(TabletopEnv):
         interaction: bool = False,
         vegetable: str | None = None,
         food_miss_prob: float = 0.0,
+        food_offset: float = 0.01,
+        strainer_offset: float = 0.0,
         **kwargs,
     ):
         if vegetable is not None and vegetable not in VEGETABLES:
@@ -84,6 +92,14 @@ class HotpotEnv(TabletopEnv):
         for name, v in (("misalign_prob", misalign_prob), ("food_miss_prob", food_miss_prob)):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"Hotpot: {name} must lie in [0, 1], got {v}")
+        for name, v, hi in (
+            ("food_offset", food_offset, FOOD_SLIDE),
+            ("strainer_offset", strainer_offset, 0.03),
+        ):
+            if not 0.0 <= v <= hi:
+                raise ValueError(f"Hotpot: {name} must lie in [0, {hi}] m, got {v}")
+        self.food_offset = float(food_offset)
+        self.strainer_offset = float(strainer_offset)
         self.misalign_prob = float(misalign_prob)
         self.food_miss_prob = float(food_miss_prob)
         self.interaction = bool(interaction)
@@ -149,14 +165,18 @@ class HotpotEnv(TabletopEnv):
             self.plate_slot[key] = int(slot)
             self.place(f"plate_{key}", (p[0], p[1], 0.006))
             h = self.objects[key].half[2]
+            f = self.food_offset
             self.place(
                 key,
-                (p[0] + rng.uniform(-0.01, 0.01), p[1] + rng.uniform(-0.01, 0.01), PLATE_TOP + h),
+                (p[0] + rng.uniform(-f, f), p[1] + rng.uniform(-f, f), PLATE_TOP + h),
                 yaw=rng.uniform(-0.3, 0.3),
                 support=f"plate_{key}",
             )
         c = np.array([0.12, -0.17]) + rng.uniform(-0.03, 0.03, 2)
         self.place("pot", (c[0], c[1], 0.06))
+        # no draw when centred: the default episodes stay as they were
+        so = self.strainer_offset
+        c = c + rng.uniform(-so, so, 2) if so > 0 else c
         self.place("strainer", (c[0], c[1], STRAINER_Z), support="pot")
         veg = self.fixed_vegetable or VEGETABLES[int(rng.integers(3))]
         self.vegetable = veg
@@ -243,6 +263,8 @@ class HotpotEnv(TabletopEnv):
         if self.misalign_pending and self.held is None and np.linalg.norm(self.ee_pos - handle) < 0.05:
             self.misalign_pending = False
             shift = np.array([0.0, 0.035 * (1 if self.np_random.random() < 0.5 else -1), 0.0])
+            if shift[1] * (s.pos[1] - self.objects["pot"].pos[1]) > 0:  # drift towards the pot's centre
+                shift = -shift
             s.pos = s.pos + shift
             self.emit("strainer_drifted", shift=shift.round(4).tolist())
         if self.miss_pending and self.held is None:
