@@ -232,10 +232,21 @@ def policy_episodes(
             env.close()
 
 
+def labelled_runs(p, items: Sequence[str], form: str = "label=RUN") -> list[tuple[str, str]]:
+    """``[(label, run), ...]`` from ``label=RUN`` arguments; a bad one is the parser ``p``'s error."""
+    out = []
+    for item in items:
+        label, sep, run = item.partition("=")
+        if not sep:
+            p.error(f"{item!r}: expected {form}")
+        out.append((label, run))
+    return out
+
+
 def add_run_dataset_args(p) -> None:
     """The arguments of a script that reads trained OneTwoVLA runs on a dataset's frames
     (:func:`run_on_dataset`): ``label=RUN ...``, ``--dataset``, ``--task``, ``--override``, ``--split``."""
-    p.add_argument("runs", nargs="+", help="label=RUN (a OneTwoVLA run or checkpoint folder)")
+    p.add_argument("runs", nargs="+", help="label=RUN (a trained run or checkpoint folder)")
     p.add_argument("--dataset", required=True)
     p.add_argument("--task", default="hotpot_regrasp", help="recipe task file the runs were trained with")
     p.add_argument(

@@ -35,7 +35,14 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, add_run_dataset_args, header_lines, run_on_dataset  # noqa: E402
+from bench_common import (  # noqa: E402
+    RESULTS_DIR,
+    Report,
+    add_run_dataset_args,
+    header_lines,
+    labelled_runs,
+    run_on_dataset,
+)
 
 FAILURE_MARK = "But I "  # how the tasks' scene descriptions state a failure (envs/tasks/*.py)
 GROUPS = {"REASON": "stale", "ACT_STALE": "stale", "ACT_FRESH": "fresh", "ACT": "before"}
@@ -117,10 +124,7 @@ def main() -> None:
         "| inside, old R (target [BOR]) | inside, updated R (target [BOA]) |",
         "|---|---|---|---|---|---|",
     )
-    for item in args.runs:
-        label, sep, run = item.partition("=")
-        if not sep:
-            p.error(f"{item!r}: expected label=RUN")
+    for label, run in labelled_runs(p, args.runs):
         res, counts, n_eps = p_bor_by_case(
             run, args.dataset, args.task, args.override, args.split, args.before, args.repeats
         )

@@ -39,7 +39,14 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, add_run_dataset_args, header_lines, run_on_dataset  # noqa: E402
+from bench_common import (  # noqa: E402
+    RESULTS_DIR,
+    Report,
+    add_run_dataset_args,
+    header_lines,
+    labelled_runs,
+    run_on_dataset,
+)
 
 VARIANTS = ("current", "reference", "target", "others")
 PHASES = ("approach, far", "approach, above", "approach, at the object", "carry", "nothing to grasp")
@@ -181,10 +188,7 @@ def main() -> None:
         "| the object grasped next moved (frames) | every other current row moved |",
         "|---|---|---|---|---|---|---|",
     )
-    for item in args.runs:
-        label, sep, run = item.partition("=")
-        if not sep:
-            p.error(f"{item!r}: expected label=RUN")
+    for label, run in labelled_runs(p, args.runs):
         res = responses(run, args.dataset, args.task, args.override, args.split, args.shift, args.max_frames)
         for phase in PHASES:
             vals = [res.get((phase, v), []) for v in VARIANTS]

@@ -38,6 +38,7 @@ from bench_common import (  # noqa: E402
     RESULTS_DIR,
     Report,
     header_lines,
+    labelled_runs,
     load_policy,
     policy_episodes,
 )
@@ -113,10 +114,7 @@ def main() -> None:
         " | gripper disagreement |",
         "|---|---|---|---|---|---|---|",
     )
-    for spec in args.runs:
-        method, sep, run = spec.partition("=")
-        if not sep:
-            p.error(f"run {spec!r}: expected method=path")
+    for method, run in labelled_runs(p, args.runs, "method=path"):
         torch.manual_seed(args.seed)  # the flow noise: every run draws the same
         e, g = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner)
         e = e * 100

@@ -191,3 +191,14 @@ def test_reference_sensitivity_moves_only_the_chosen_visible_rows():
     Src.objects[2, 1, 2] = 1.0
     Src.objects[4, 0, 2] = 1.0
     assert next_grasped(Src, 2).tolist() == [1, 1, 1, 0, 0, -1, -1, -1]
+
+
+def test_labelled_runs_splits_at_the_first_equals_and_names_a_bad_argument():
+    import argparse
+
+    from bench_common import labelled_runs
+
+    p = argparse.ArgumentParser()
+    assert labelled_runs(p, ["A=runs/a", "B=x=y"]) == [("A", "runs/a"), ("B", "x=y")]
+    with pytest.raises(SystemExit):
+        labelled_runs(p, ["runs/a"])
