@@ -60,7 +60,7 @@ def _trained(run: Path, steps: int | None, settings: dict | None = None) -> bool
     would train), one its recipe file says was trained with them. A run of another length or other
     settings under the same root is an error, not silently reused; a run without a recipe file
     (older) is judged by its steps alone."""
-    from onetwovla.train.recipe import RECIPE_FILE, training_settings
+    from onetwovla.train.recipe import RECIPE_FILE, settings_differences, training_settings
 
     summary = run / "train_summary.json"
     if not summary.is_file():
@@ -76,23 +76,13 @@ def _trained(run: Path, steps: int | None, settings: dict | None = None) -> bool
         saved = training_settings(json.loads(recipe.read_text()))
         # compared through JSON, as saved (tuples become lists)
         wanted = json.loads(json.dumps(settings, default=str))
-        diff = _differences(saved, wanted)
+        diff = settings_differences(saved, wanted)
         if diff:
             raise SystemExit(
                 f"{recipe}: a run trained with other settings than this study's ({'; '.join(diff[:4])}): "
                 "give the study another root, or remove that run"
             )
     return True
-
-
-def _differences(saved, wanted, path: str = "") -> list[str]:
-    """Where two nested settings differ, as ``key: saved -> wanted``."""
-    if isinstance(saved, dict) and isinstance(wanted, dict):
-        out = []
-        for k in sorted(set(saved) | set(wanted), key=str):
-            out += _differences(saved.get(k), wanted.get(k), f"{path}.{k}" if path else str(k))
-        return out
-    return [] if saved == wanted else [f"{path}: {saved!r} -> {wanted!r}"]
 
 
 def _evaluated(run: Path, episodes: int, settings: dict | None = None) -> bool:

@@ -4,7 +4,8 @@
     onetwovla-train task=hotpot method=flat train.steps=500 root=runs/study
     onetwovla-train task=hotpot method=onetwovla model.size=tiny_pixels     # pixels instead of objects
 
-Re-running the same command resumes from the run's latest checkpoint.
+Re-running the same command resumes from the run's latest checkpoint; a command whose training
+settings differ from the ones the run's ``recipe.json`` records stops with the differing keys.
 """
 
 from __future__ import annotations

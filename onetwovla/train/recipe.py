@@ -33,6 +33,7 @@ from onetwovla.data.prompt import human_line, prefix_text, robot_line
 from onetwovla.data.samples import FrameSource, SampleConfig, TrainingSampler
 from onetwovla.data.supervision import SupervisionConfig
 from onetwovla.data.tokenizer import OneTwoTokenizer
+from onetwovla.train.checkpoint import latest_checkpoint
 from onetwovla.train.config import TrainConfig
 from onetwovla.train.trainer import Trainer, TrainResult
 
@@ -312,6 +313,35 @@ def training_settings(cfg: Mapping) -> dict:
     }
 
 
+def settings_differences(saved, wanted, path: str = "") -> list[str]:
+    """Where two nested settings differ, as ``key: saved -> wanted``."""
+    if isinstance(saved, dict) and isinstance(wanted, dict):
+        out = []
+        for k in sorted(set(saved) | set(wanted), key=str):
+            out += settings_differences(saved.get(k), wanted.get(k), f"{path}.{k}" if path else str(k))
+        return out
+    return [] if saved == wanted else [f"{path}: {saved!r} -> {wanted!r}"]
+
+
+def check_resume(run_dir: str | Path, cfg: Mapping) -> None:
+    """Raise if ``run_dir`` holds a checkpoint that ``cfg`` would resume but the run's recipe file
+    says it was trained with other :func:`training_settings` (more steps, another time budget or
+    logging are fine). A run without a recipe file (older) resumes as before."""
+    run_dir = Path(run_dir)
+    recipe = run_dir / RECIPE_FILE
+    if latest_checkpoint(run_dir) is None or not recipe.is_file():
+        return
+    saved = training_settings(json.loads(recipe.read_text()))
+    wanted = json.loads(json.dumps(training_settings(cfg), default=str))  # as saved: tuples are lists
+    diff = settings_differences(saved, wanted)
+    if diff:
+        raise ValueError(
+            f"{recipe}: this run's checkpoints were trained with other settings than this command's "
+            f"({'; '.join(diff[:4])}{'; ...' if len(diff) > 4 else ''}): give it another run_dir or root, "
+            "or remove that run to start over"
+        )
+
+
 def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     """Build data, tokenizer, model, loss and trainer from ``cfg`` and train (resuming if possible)."""
     from onetwovla.modules import OneTwoVLA, OneTwoVLALoss
@@ -326,6 +356,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
             f"task.dataset {data_dir} does not exist: collect it first (onetwovla-collect)"
         )
     tcfg = TrainConfig.from_dict(dict(cfg.get("train", {})))
+    check_resume(run_dir, cfg)
     (run_dir / RECIPE_FILE).write_text(json.dumps(cfg, indent=2, default=str))
     object_names = bool(cfg.get("object_names", False))
 

@@ -60,6 +60,24 @@ def test_hotpot_food_misses_without_injection_change_nothing():
     assert (a.arrays["action"] == b.arrays["action"]).all()
 
 
+def test_hotpot_retry_step_plan_names_the_retried_plan_step_and_changes_nothing_else():
+    kw = dict(render_cameras=False, food_miss_prob=1.0, misalign_prob=1.0)
+    a = run_expert(gym.make("onetwovla/Hotpot-v0", **kw), seed=1)
+    b = run_expert(gym.make("onetwovla/Hotpot-v0", retry_step="plan", **kw), seed=1)
+    assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
+    fails = [(p, q) for p, q in zip(a.points, b.points, strict=True) if p["kind"] == "failure"]
+    assert len(fails) == 3  # beef, the vegetable, the strainer
+    for p, q in fails:
+        assert p["content"].next_step.startswith("Retract, reposition to align with the")
+        assert q["content"].scene == p["content"].scene and "fail to grasp" in q["content"].scene
+        assert q["content"].plan == p["content"].plan and q["content"].history == p["content"].history
+        assert q["content"].next_step in q["content"].plan
+        assert q["content"].next_step not in q["content"].history  # the step still to do
+    assert [q["content"].next_step for _, q in fails] == list(b.points[0]["content"].plan)
+    others = [(p, q) for p, q in zip(a.points, b.points, strict=True) if p["kind"] != "failure"]
+    assert all(p["content"] == q["content"] for p, q in others)
+
+
 def _offsets(env, seeds):
     """Per-axis offsets of each ingredient from its plate, and of the strainer from the pot, at reset."""
     food, strainer = [], []

@@ -124,6 +124,23 @@ def test_every_method_trains_and_evaluates(hotpot_dataset, tmp_path):
         assert training_settings(recipe) == json.loads(json.dumps(training_settings(cfg)))
 
 
+def test_a_run_resumes_only_with_its_own_training_settings(hotpot_dataset, tmp_path):
+    torch.set_num_threads(1)
+    base = ["method=flat", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY]
+    cfg = compose(base)
+    assert train_from_recipe(cfg).step == 2
+    recipe = Path(cfg["run_dir"]) / RECIPE_FILE
+    # the same command (another logging cadence or time limit alike) resumes the run
+    res = train_from_recipe(compose([*base, "train.log_every=2"]))
+    assert (res.step, res.resumed_from) == (2, 2)
+    before = recipe.read_text()
+    with pytest.raises(ValueError, match=r"recipe\.json.*train\.lr: 0\.001 -> 0\.0005"):
+        train_from_recipe(compose([*base, "train.lr=5e-4"]))
+    with pytest.raises(ValueError, match=r"model\.overrides\.state_token: None -> True"):
+        train_from_recipe(compose([*base, "+model.overrides.state_token=true"]))
+    assert recipe.read_text() == before  # the run's own recipe file is left as it was
+
+
 def test_replay_memmaps_live_in_the_run_folder_and_a_stale_set_is_removed(hotpot_dataset, tmp_path):
     torch.set_num_threads(1)
     cfg = compose(["method=flat", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY])

@@ -21,7 +21,13 @@ Switches:
   row, which a policy can learn in place of the ingredient's (a slid ingredient then gets grasped
   where it used to be); a spread as wide as the slide takes that shortcut away;
 * ``strainer_offset``: the same for the strainer in the pot, 0 (centred) by default. With an offset
-  a misaligned strainer drifts towards the pot's centre, so it stays in the pot.
+  a misaligned strainer drifts towards the pot's centre, so it stays in the pot;
+* ``retry_step``: the next step a failure's reasoning names. ``"retract"`` (default) is the
+  paper's wording, "Retract, reposition to align with the strainer, and try grasping again.";
+  ``"plan"`` names the plan step being retried, verbatim (the paper's appendix: the next step is
+  ``retry(p_k)``, "optionally preceded by a retraction"), so a policy that reads R in its prefix
+  reads the same command for a regrasp as for the first grasp. The scene description still says
+  the grasp failed.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ REQUEST = "Could you also dip another vegetable for me?"
 RETRY = "Retract, reposition to align with the strainer, and try grasping again."
 MISALIGNED = "But I fail to grasp the hotpot strainer due to misalignment."
 FOOD_SLIDE = 0.035  # m an injected food miss moves the ingredient
+RETRY_STEPS = ("retract", "plan")
 
 
 def food_retry(key: str) -> str:
@@ -85,8 +92,11 @@ class HotpotEnv(TabletopEnv):
         food_miss_prob: float = 0.0,
         food_offset: float = 0.01,
         strainer_offset: float = 0.0,
+        retry_step: str = "retract",
         **kwargs,
     ):
+        if retry_step not in RETRY_STEPS:
+            raise ValueError(f"Hotpot: retry_step must be one of {RETRY_STEPS}, got {retry_step!r}")
         if vegetable is not None and vegetable not in VEGETABLES:
             raise ValueError(f"Hotpot: vegetable {vegetable!r} not in {VEGETABLES}")
         for name, v in (("misalign_prob", misalign_prob), ("food_miss_prob", food_miss_prob)):
@@ -99,6 +109,7 @@ class HotpotEnv(TabletopEnv):
             if not 0.0 <= v <= hi:
                 raise ValueError(f"Hotpot: {name} must lie in [0, {hi}] m, got {v}")
         self.food_offset = float(food_offset)
+        self.retry_step = retry_step
         self.strainer_offset = float(strainer_offset)
         self.misalign_prob = float(misalign_prob)
         self.food_miss_prob = float(food_miss_prob)
@@ -360,7 +371,9 @@ class HotpotEnv(TabletopEnv):
     ) -> ReasoningContent:
         history = tuple(self.done_steps)
         todo = [p for p in self.plan if p not in self.done_steps]
-        if failure:
+        if failure and self.retry_step == "plan":
+            nxt = self._retried_step()
+        elif failure:
             nxt = food_retry(self.failed_food) if self.failed_food else RETRY
         elif interjection is not None:
             nxt = "Ask which vegetable the human would like."
@@ -374,6 +387,12 @@ class HotpotEnv(TabletopEnv):
             human_interjection=interjection,
             human_answer=answer,
         )
+
+    def _retried_step(self) -> str:
+        """The plan step a failed grasp belongs to: the ingredient's, or the strainer lift."""
+        if self.failed_food is not None:
+            return f"Put the {NAMES[self.failed_food]} into the hotpot strainer."
+        return self.plan[-1]
 
     def question_text(self) -> str:
         """What the robot asks after the human's request."""
