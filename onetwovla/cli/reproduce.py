@@ -60,7 +60,7 @@ def _trained(run: Path, steps: int | None, settings: dict | None = None) -> bool
     would train), one its recipe file says was trained with them. A run of another length or other
     settings under the same root is an error, not silently reused; a run without a recipe file
     (older) is judged by its steps alone."""
-    from onetwovla.train.recipe import RECIPE_FILE, settings_differences, training_settings
+    from onetwovla.train.recipe import RECIPE_FILE, recorded_differences
 
     summary = run / "train_summary.json"
     if not summary.is_file():
@@ -73,10 +73,7 @@ def _trained(run: Path, steps: int | None, settings: dict | None = None) -> bool
         )
     recipe = run / RECIPE_FILE
     if settings is not None and recipe.is_file():
-        saved = training_settings(json.loads(recipe.read_text()))
-        # compared through JSON, as saved (tuples become lists)
-        wanted = json.loads(json.dumps(settings, default=str))
-        diff = settings_differences(saved, wanted)
+        diff = recorded_differences(recipe, settings)
         if diff:
             raise SystemExit(
                 f"{recipe}: a run trained with other settings than this study's ({'; '.join(diff[:4])}): "

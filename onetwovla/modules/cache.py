@@ -93,7 +93,8 @@ class PrefixCache:
     """Backbone keys/values of one encoded prefix.
 
     Shapes: ``k``/``v`` (B, depth, KV, L, hd); ``mask`` (B, L) real keys; ``next_pos`` (B,) position of
-    the first suffix token; ``hidden`` (B, W) final hidden at the last real prefix token;
+    the first suffix token; ``hidden`` (B, W) the decision's feature: the final hidden at the last
+    real prefix token (plus the decision-only proprio term with ``decision_state``);
     ``embeds`` (B, L, W) prefix input embeddings.
     """
 

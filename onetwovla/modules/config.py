@@ -143,6 +143,15 @@ class OneTwoVLAConfig:
     decision head cannot see that a grasp closed on nothing. Off by default (pi0's layout, and
     pi0 checkpoints have no such token): in closed loop on Hotpot it did not raise success and it
     lets the decision read a missed strainer grasp as a finished task (docs/results.md)."""
+    decision_state: bool = False
+    """Give the current proprio state s_t to the decision alone. A two-layer MLP of the [EOP]
+    hidden and the normalised s_t is added to the feature that the ``[BOA]``/``[BOR]`` logits
+    are read from. Its last layer starts at zero, so a fresh model decides as it would without
+    it. Unlike ``state_token``, no prefix token carries s_t, so the reasoning and the prefix do
+    not see it: a closed gripper can tell the decision that a grasp missed, but it cannot teach
+    the reasoning to call the task finished. The action expert reads s_t either way, as in pi0.
+    A sample without proprio (``STATE_IS_PAD``, vision-language data) skips the term. Off by
+    default (pi0 has no such head)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     reference_blank_columns: tuple[int, ...] = ()

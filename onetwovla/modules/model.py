@@ -150,6 +150,10 @@ class OneTwoVLA(nn.Module):
             )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
+        if config.decision_state:
+            self.decision_state = nn.Sequential(
+                nn.Linear(b.width + config.state_dim, b.width), nn.GELU(), nn.Linear(b.width, b.width)
+            )
         self.register_buffer("state_mean", torch.zeros(config.state_dim))
         self.register_buffer("state_std", torch.ones(config.state_dim))
         self.register_buffer("action_mean", torch.zeros(config.action_dim))
@@ -166,6 +170,9 @@ class OneTwoVLA(nn.Module):
                 elif isinstance(m, nn.Embedding):
                     nn.init.normal_(m.weight, std=0.02)
         nn.init.normal_(self.lm_head.weight, std=0.02)
+        if self.config.decision_state:  # starts as the decision without s_t
+            nn.init.zeros_(self.decision_state[-1].weight)
+            nn.init.zeros_(self.decision_state[-1].bias)
 
     # ------------------------------------------------------------------ normalisation
     @torch.no_grad()
@@ -303,6 +310,18 @@ class OneTwoVLA(nn.Module):
         n_obs = sum(p.shape[1] for p in parts[:-1])
         return torch.cat(parts, dim=1), torch.cat(masks, dim=1), n_obs + _last_true(tmask)
 
+    def decision_feature(self, hidden: Tensor, td: TensorDictBase, owner: str = "OneTwoVLA") -> Tensor:
+        """The feature the decision is read from: the final hidden at [EOP] (B, W), plus, with
+        ``config.decision_state``, the decision-only term of s_t (zero for samples whose
+        ``STATE_IS_PAD`` is set). Nothing else reads it, so s_t reaches the decision alone."""
+        if not self.config.decision_state:
+            return hidden
+        state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+        delta = self.decision_state(torch.cat([hidden, state.to(hidden.dtype)], dim=-1))
+        if keys.STATE_IS_PAD in td.keys():
+            delta = delta * (~td.get(keys.STATE_IS_PAD).bool()).reshape(-1, 1).to(delta.dtype)
+        return hidden + delta
+
     def positions(self, pad: Tensor) -> tuple[Tensor, Tensor]:
         """Rotary positions of the prefix tokens (B, L) and of the first suffix token (B,), for the
         prefix key mask ``pad`` (B, L) (see ``OneTwoVLAConfig.positions``)."""
@@ -374,7 +393,7 @@ class OneTwoVLA(nn.Module):
         pos, start = self.positions(pad)
         rec = RecordKV()
         (out,) = mixture_forward([self.backbone.fused()], [embeds], [pos], attention_bias(mask), rec)
-        hidden = out[torch.arange(B, device=out.device), last]
+        hidden = self.decision_feature(out[torch.arange(B, device=out.device), last], td)
         return PrefixCache(
             k=torch.stack(rec.k, dim=1),
             v=torch.stack(rec.v, dim=1),
@@ -565,7 +584,7 @@ class OneTwoVLA(nn.Module):
         prefix_out, suffix_out, expert_out = self._joint(
             embeds, pad, s_tok, s_mask, expert_embeds, prefix_rows=last[:, None], expert_copies=flow_draws
         )
-        hidden = prefix_out[:, 0]
+        hidden = self.decision_feature(prefix_out[:, 0], td, owner)
         out[OUT_DECISION_LOGITS] = F.linear(hidden, self.decision_weight())
         out[OUT_SUFFIX_HIDDEN] = suffix_out
         if expert_out is not None:

@@ -66,7 +66,7 @@ class PrefixEncoder(_KeyedModule):
             obs += [keys.IMAGES] + ([keys.REF_IMAGES] if c.use_reference else [])
         if c.uses_objects:
             obs += [keys.OBJECTS] + ([keys.REF_OBJECTS] if c.use_reference else [])
-        if c.state_token:
+        if c.state_token or c.decision_state:
             obs.append(keys.STATE)
         self.in_keys = [*obs, keys.PREFIX_TOKENS, keys.PREFIX_MASK]
         self.out_keys = list(CACHE_KEYS)

@@ -323,6 +323,13 @@ def settings_differences(saved, wanted, path: str = "") -> list[str]:
     return [] if saved == wanted else [f"{path}: {saved!r} -> {wanted!r}"]
 
 
+def recorded_differences(recipe: str | Path, settings: Mapping) -> list[str]:
+    """Where the :func:`training_settings` saved in the recipe file ``recipe`` differ from
+    ``settings`` (compared as saved, through JSON: tuples become lists)."""
+    saved = training_settings(json.loads(Path(recipe).read_text()))
+    return settings_differences(saved, json.loads(json.dumps(settings, default=str)))
+
+
 def check_resume(run_dir: str | Path, cfg: Mapping) -> None:
     """Raise if ``run_dir`` holds a checkpoint that ``cfg`` would resume but the run's recipe file
     says it was trained with other :func:`training_settings` (more steps, another time budget or
@@ -331,9 +338,7 @@ def check_resume(run_dir: str | Path, cfg: Mapping) -> None:
     recipe = run_dir / RECIPE_FILE
     if latest_checkpoint(run_dir) is None or not recipe.is_file():
         return
-    saved = training_settings(json.loads(recipe.read_text()))
-    wanted = json.loads(json.dumps(training_settings(cfg), default=str))  # as saved: tuples are lists
-    diff = settings_differences(saved, wanted)
+    diff = recorded_differences(recipe, training_settings(cfg))
     if diff:
         raise ValueError(
             f"{recipe}: this run's checkpoints were trained with other settings than this command's "

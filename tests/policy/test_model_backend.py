@@ -17,12 +17,12 @@ from onetwovla.policy.env import make_env
 from onetwovla.train.phrase_tokenizer import build_phrase_tokenizer
 
 
-def _backend():
+def _backend(**overrides):
     tok = build_phrase_tokenizer(
         ["Instruction: Reach 1.0.", "Scene description: A goal.", "Human: Hurry up."], 300
     )
     cfg = OneTwoVLAConfig.tiny(
-        max_objects=K, object_dim=D_OBJ, action_horizon=4, num_object_categories=4
+        max_objects=K, object_dim=D_OBJ, action_horizon=4, num_object_categories=4, **overrides
     ).with_tokenizer(tok)
     torch.manual_seed(0)
     return ModelBackend(OneTwoVLA(cfg), tok, max_reasoning_tokens=6)
@@ -49,6 +49,29 @@ def test_cache_subset_matches_encoding_the_subset():
     a2 = be.model.sample_actions(ref, obs.state[idx], noise=noise)
     assert torch.allclose(a1, a2, atol=1e-4)
     assert lay.action_horizon == be.action_horizon
+
+
+def test_the_backends_decision_reads_the_observed_state_with_decision_state():
+    be = _backend(decision_state=True)
+    with torch.no_grad():
+        be.model.decision_state[-1].weight.normal_(std=0.5)  # as after training
+    from onetwovla.policy.backend import ObsBatch
+
+    objects = torch.randn(2, K, D_OBJ)
+    objects[..., 0], objects[..., 1] = torch.tensor([1.0, 2.0, 0.0, 3.0]), 1.0
+    state = torch.randn(2, 3, 7)
+    texts = ["Instruction: Reach 1.0."] * 2
+    closed = state.clone()
+    closed[:, -1, -1] += 3.0  # the gripper opening of s_t
+    logits = [
+        be.model.decision_logits(be.encode(ObsBatch(state=s, objects=objects, ref_objects=objects), texts)[0])
+        for s in (state, closed)
+    ]
+    assert (logits[0] - logits[1]).abs().min() > 1e-3
+    # the subset of a cache keeps each sample's own decision feature
+    cache, _ = be.encode(ObsBatch(state=state, objects=objects, ref_objects=objects), texts)
+    sub = subset_cache(cache, torch.tensor([1]))
+    torch.testing.assert_close(be.model.decision_logits(sub), logits[0][1:], rtol=0, atol=1e-6)
 
 
 def test_real_model_policy_in_collector_with_mixed_decisions():

@@ -4,6 +4,9 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # +model.overrides.state_token=true puts s_t in the prefix too: the decision then sees a grasp that
 # closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
 # help and it reads a missed strainer grasp as the end of the task (docs/results.md).
+# +model.overrides.decision_state=true gives s_t to the decision alone (a small head at [EOP]; the
+# prefix and the reasoning never see it), so a miss can start a reasoning without the reasoning
+# learning to read a closed gripper as a finished task.
 # "+model.overrides.reference_blank_columns=[x,y,z,yaw_sin,yaw_cos,tilt,held,grasp_dx,grasp_dy,grasp_dz]"
 # leaves the pose and the columns measured from the gripper out of the reference rows (they keep
 # which objects were visible and what they look like). On hotpot_regrasp it took OneTwoVLA from
