@@ -299,16 +299,20 @@ class OneTwoVLA(nn.Module):
                 parts.append(tok)
                 masks.append(m)
         if c.state_token:
-            state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+            state, real = self._current_state(td, owner)
             parts.append(self.state_token(state)[:, None])
-            if keys.STATE_IS_PAD in td.keys():
-                masks.append(~td.get(keys.STATE_IS_PAD).bool().reshape(B, 1))
-            else:
-                masks.append(torch.ones((B, 1), dtype=torch.bool, device=state.device))
+            masks.append(real[:, None])
         parts.append(self.backbone.embed(tokens))
         masks.append(tmask)
         n_obs = sum(p.shape[1] for p in parts[:-1])
         return torch.cat(parts, dim=1), torch.cat(masks, dim=1), n_obs + _last_true(tmask)
+
+    def _current_state(self, td: TensorDictBase, owner: str) -> tuple[Tensor, Tensor]:
+        """Normalised s_t (B, D_s) and whether each sample has proprio (B,) (``STATE_IS_PAD`` unset)."""
+        state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+        if keys.STATE_IS_PAD in td.keys():
+            return state, ~td.get(keys.STATE_IS_PAD).bool().reshape(-1)
+        return state, torch.ones(state.shape[0], dtype=torch.bool, device=state.device)
 
     def decision_feature(self, hidden: Tensor, td: TensorDictBase, owner: str = "OneTwoVLA") -> Tensor:
         """The feature the decision is read from: the final hidden at [EOP] (B, W), plus, with
@@ -316,11 +320,9 @@ class OneTwoVLA(nn.Module):
         ``STATE_IS_PAD`` is set). Nothing else reads it, so s_t reaches the decision alone."""
         if not self.config.decision_state:
             return hidden
-        state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+        state, real = self._current_state(td, owner)
         delta = self.decision_state(torch.cat([hidden, state.to(hidden.dtype)], dim=-1))
-        if keys.STATE_IS_PAD in td.keys():
-            delta = delta * (~td.get(keys.STATE_IS_PAD).bool()).reshape(-1, 1).to(delta.dtype)
-        return hidden + delta
+        return hidden + delta * real[:, None].to(delta.dtype)
 
     def positions(self, pad: Tensor) -> tuple[Tensor, Tensor]:
         """Rotary positions of the prefix tokens (B, L) and of the first suffix token (B,), for the
