@@ -538,6 +538,22 @@ class EpisodeData:
         return len(self.proprio)
 
 
+def _place_cache(tmp: Path, cdir: Path) -> None:
+    """Move the finished cache folder ``tmp`` to ``cdir``. Several processes (a training and an
+    evaluation probe of one job) may build the same key at once: where another one has already
+    placed a complete cache there, it is kept and ``tmp`` is dropped (same key, same content)."""
+    if (cdir / "done").exists():
+        shutil.rmtree(tmp)
+        return
+    shutil.rmtree(cdir, ignore_errors=True)  # an incomplete one left by a killed process
+    try:
+        os.replace(tmp, cdir)
+    except OSError:
+        if not (cdir / "done").exists():
+            raise
+        shutil.rmtree(tmp)  # another process placed it between the check and the move
+
+
 class DemoDataset:
     """Read a demonstration folder as numpy arrays, decoded once and cached as ``.npy`` files.
 
@@ -613,9 +629,7 @@ class DemoDataset:
             for k, v in arrays.items():
                 np.save(tmp / f"{k}.npy", v)
             (tmp / "done").write_text("")
-            if cdir.exists():
-                shutil.rmtree(cdir)
-            os.replace(tmp, cdir)
+            _place_cache(tmp, cdir)
         self._arrays, self._arrays_complete = arrays, complete
         return self._arrays
 

@@ -53,6 +53,30 @@ def test_write_read_round_trip(written):
     np.testing.assert_array_equal(a2["images.base"], ds.arrays()["images.base"])
 
 
+def test_a_cache_another_process_places_first_is_kept(written, tmp_path, monkeypatch):
+    import os
+    import shutil
+
+    root = tmp_path / "demo"
+    shutil.copytree(written[0], root)
+    ds = storage.DemoDataset(root)
+    cdir = ds._cache_dir / ds._key()
+    shutil.rmtree(cdir, ignore_errors=True)
+    real_replace, raced = os.replace, []
+
+    def racing(src, dst):  # another reader of the same dataset finishes its cache first
+        if not raced:
+            raced.append(True)
+            storage.DemoDataset(root).arrays()
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(storage.os, "replace", racing)
+    got = ds.arrays()
+    assert raced and (cdir / "done").exists()
+    assert not list(cdir.parent.glob(".tmp-*"))  # this reader's copy was dropped
+    np.testing.assert_array_equal(got["proprio"], storage.DemoDataset(root).arrays()["proprio"])
+
+
 def test_plain_lerobot_opens_it(written):
     root, eps = written
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
