@@ -40,6 +40,30 @@ import gymnasium as gym
 import numpy as np
 
 REFERENCE_TYPES: tuple[str, ...] = ("name", "spatial", "attribute", "semantic")
+STAY_M = 0.01
+"""An end effector within this distance (1 cm) of where the episode ended, with the fingers within
+``STAY_GRIP_M`` of their last opening, counts as staying in place (a hold, or a hover too small to
+get anywhere: the scripted experts move up to 3 cm per step)."""
+STAY_GRIP_M = 0.002
+STALL_STEPS = 40
+"""Steps in place (2 s at 20 Hz) at the end of a failed episode that make it a stall. The
+demonstrations never stay in place that long: the experts hold still 4 frames at a reasoning point
+and the simulated human answers 3 frames after a question (the longest such run in the Hotpot,
+``hotpot_hri``, ``hotpot_regrasp`` and ``hotpot_recovery`` collections is 7 frames)."""
+
+
+def steps_in_place(proprio: np.ndarray) -> int:
+    """Trailing steps of a proprio path (T, 7) that stay in place (``STAY_M``, ``STAY_GRIP_M``)
+    around its last row: 0 when the last step moved, ``T - 1`` when the robot never left."""
+    p = np.asarray(proprio, dtype=np.float64)
+    if len(p) < 2:
+        return 0
+    ee_near = np.linalg.norm(p[:, :3] - p[-1, :3], axis=-1) < STAY_M
+    near = ee_near & (np.abs(p[:, 6] - p[-1, 6]) < STAY_GRIP_M)
+    away = np.flatnonzero(~near)
+    return len(p) - 1 - (int(away[-1]) + 1 if len(away) else 0)
+
+
 COUNTERS = (
     "ev.success",
     "ev.subtasks",
@@ -174,6 +198,10 @@ class EpisodeResult:
     claimed_finished: bool = False
     """The policy's reasoning said the task was complete (``policy.finished``: it then stands
     still, Algorithm 1's loop condition); with ``success`` False, a false finish."""
+    still_at_end: int = 0
+    """Control steps at the episode's end over which the robot stayed in place
+    (:func:`steps_in_place`). With ``success`` and ``claimed_finished`` False and at least
+    ``STALL_STEPS`` of them, a stall: the policy stopped where it should have gone on."""
     reasoning_time_s: float = 0.0
     """Modelled reasoning seconds (the latency model); for the dual-system, the steps System Two was
     busy, so a call still in flight when the episode ends counts up to the end."""
@@ -187,6 +215,12 @@ class EpisodeResult:
     (an unparseable generation keeps the previous R and is counted in ``num_unparseable``). What a
     false finish or a loop said, for every episode; the videos show only the first few."""
     trace: list[dict] = field(default_factory=list, repr=False)
+
+    @property
+    def stalled(self) -> bool:
+        """A failed episode that ended with ``STALL_STEPS`` or more steps in place and no claim of
+        a finished task."""
+        return not self.success and not self.claimed_finished and self.still_at_end >= STALL_STEPS
 
     def to_dict(self) -> dict:
         d = asdict(self)

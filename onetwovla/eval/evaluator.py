@@ -23,7 +23,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import SerialEnv
 
 from onetwovla.data import keys
-from onetwovla.eval.episodes import COUNTERS, REFERENCE_TYPES, EpisodeEvents, EpisodeResult
+from onetwovla.eval.episodes import COUNTERS, REFERENCE_TYPES, EpisodeEvents, EpisodeResult, steps_in_place
 from onetwovla.eval.report import summarize
 from onetwovla.eval.video import annotate, write_mp4
 from onetwovla.policy import layout as L
@@ -169,6 +169,7 @@ def evaluate(
     said: dict[int, list] = {j: [] for j in range(n_envs)}  # each episode's reasoning steps
     steps = [0] * n_envs
     held = [0] * n_envs
+    path: dict[int, list] = {j: [] for j in range(n_envs)}  # each episode's proprio, step by step
     current_seed = [per_env[j][0] for j in range(n_envs)]
     collector = Collector(
         env, policy, frames_per_batch=n_envs * 32, total_frames=-1, auto_register_policy_transforms=False
@@ -185,10 +186,12 @@ def evaluate(
             nxt = batch["next"]
             T = batch.shape[1]
             has_decision = L.DECISION in batch.keys(True)
+            proprio = nxt[L.OBS_PROPRIO].numpy()
             for j in range(n_envs):
                 for t in range(T):
                     steps[j] += 1
                     held[j] += int(batch[L.HOLDING][j, t])
+                    path[j].append(proprio[j, t])
                     if current_seed[j] in video_seeds:
                         traces[j].append(_trace_row(batch, j, t, steps[j] - 1))
                     if has_decision and int(batch[L.DECISION][j, t]) == keys.BOR:
@@ -199,7 +202,7 @@ def evaluate(
                         continue
                     seed = int(nxt["episode_seed"][j, t])
                     if seed in want and seed not in results:
-                        res = _result(cfg, nxt, j, t, steps[j], held[j])
+                        res = _result(cfg, nxt, j, t, steps[j], held[j], steps_in_place(path[j]))
                         res.reasoning = said[j]
                         if seed in video_seeds and traces[j]:
                             res.video = str(
@@ -215,7 +218,7 @@ def evaluate(
                         results[seed] = res
                         if bar is not None:
                             bar.update(1)
-                    steps[j], held[j], traces[j], said[j] = 0, 0, [], []
+                    steps[j], held[j], path[j], traces[j], said[j] = 0, 0, [], [], []
                     k = per_env[j].index(seed) + 1 if seed in per_env[j] else len(per_env[j])
                     current_seed[j] = per_env[j][k] if k < len(per_env[j]) else -1
             if len(results) >= len(seeds):
@@ -251,7 +254,7 @@ def _trace_row(batch, j: int, t: int, step: int) -> dict:
     return row
 
 
-def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> EpisodeResult:
+def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int, still: int) -> EpisodeResult:
     g = lambda k: nxt[k][j, t]  # noqa: E731
     ref = int(g("ev.reference_type"))
     reasoning_time = float(g(L.REASONING_TIME))
@@ -292,6 +295,7 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int) -> Epis
         num_truncated=int(g(L.NUM_TRUNCATED)),
         num_forced_act=int(g(L.NUM_FORCED_ACT)),
         claimed_finished=bool(g(L.FINISHED)),
+        still_at_end=still,
         reasoning_time_s=reasoning_time,
         reasoning_wall_s=float(g(L.REASONING_WALL)),
         completion_time_s=completion,

@@ -53,6 +53,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         "truncated_reasoning": sum(r.num_truncated for r in results),
         "forced_actions": sum(r.num_forced_act for r in results),
         "false_finishes": sum(r.claimed_finished and not r.success for r in results),
+        "stalls": sum(r.stalled for r in results),
         "reasoning_time_share": (sum(r.reasoning_time_s for r in results) / total_time)
         if total_time
         else 0.0,
@@ -159,6 +160,8 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             ci = f"; 95% CI {100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f}%" if lo_hi else ""
             if s.get("false_finishes"):  # failed episodes whose reasoning said the task was done
                 ci += f"; {s['false_finishes']} stopped on a false finish"
+            if s.get("stalls"):  # failed episodes that ended standing still without a finish
+                ci += f"; {s['stalls']} stalled"
             lines.append(
                 f"| {task} | {method} | {s['successes']}/{s['episodes']} ({_fmt(s['success_rate'])}{ci}) "
                 f"| {rec} "

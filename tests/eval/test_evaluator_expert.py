@@ -8,6 +8,7 @@ import torch
 import onetwovla.envs  # noqa: F401
 from onetwovla.envs.rollout import run_expert
 from onetwovla.eval import EvalConfig, evaluate
+from onetwovla.eval.episodes import STALL_STEPS
 from onetwovla.eval.expert import ExpertDriven, NullPolicy
 from onetwovla.policy import StateLayout
 from onetwovla.policy import layout as L
@@ -35,6 +36,8 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
     assert summary["success_rate"] == pytest.approx(sum(direct) / len(direct))
     assert summary["success_rate"] >= 0.75
     assert not any(r.claimed_finished for r in results) and summary["false_finishes"] == 0
+    # the expert never stops for long: at most its pause at the last reasoning point
+    assert summary["stalls"] == 0 and all(r.still_at_end < STALL_STEPS for r in results)
     if task == "GroundingSingle":  # the first-close counters travel through the collector
         assert summary["first_close"]["on_target"] == summary["first_close"]["episodes_closed"] == 4
         assert all(r.first_close_cm < 3.2 for r in results)
@@ -79,6 +82,44 @@ def test_evaluator_reads_the_policy_finished_flag():
     summary, results = evaluate(ClaimsFinished(), layout, cfg, wrappers=[ExpertDriven])
     assert [r.claimed_finished for r in results] == [True, True]
     assert summary["false_finishes"] == sum(not r.success for r in results)
+
+
+class MovesThenHolds(NullPolicy):
+    """Moves the end effector for ``moves`` steps of each episode, then holds it and the fingers
+    where they are (the adaptive policy's hold action) for the rest."""
+
+    def __init__(self, moves: int) -> None:
+        super().__init__()
+        self.moves = moves
+        self.t = {}
+
+    def forward(self, td):
+        proprio = td.get(L.OBS_PROPRIO).float().reshape(-1, 7)
+        seeds = td.get("episode_seed").reshape(-1).tolist()
+        action = torch.zeros(len(seeds), 7)
+        action[:, -1] = proprio[:, L.PROPRIO_GRIPPER]
+        for i, seed in enumerate(seeds):
+            self.t[seed] = self.t.get(seed, 0) + 1
+            if self.t[seed] <= self.moves:
+                action[i, 0] = 0.03  # forward, 3 cm per step
+        td.set("action", action.reshape(*td.batch_size, 7))
+        return td
+
+
+@pytest.mark.parametrize("moves", [0, 10])
+def test_evaluator_counts_the_still_steps_at_an_episodes_end(moves):
+    """A policy that stops moving ends each episode with that many steps in place: a stall."""
+    torch.set_num_threads(1)
+    cfg = EvalConfig(task="GroundingSingle", episodes=2, num_envs=2, max_steps=60, videos=0)
+    env = gym.make(cfg.env_id)
+    layout = StateLayout(
+        max_objects=env.unwrapped.num_objects, object_dim=env.observation_space["objects"].shape[1]
+    )
+    summary, results = evaluate(MovesThenHolds(moves), layout, cfg)
+    assert [(r.success, r.steps) for r in results] == [(False, 60), (False, 60)]
+    for r in results:  # the arm may trail its last command by a step
+        assert 60 - moves - 2 <= r.still_at_end <= 60 - moves + 1
+    assert summary["stalls"] == 2 and all(r.stalled for r in results)
 
 
 def test_expert_driven_records_the_actions_it_executes():

@@ -236,6 +236,45 @@ def test_false_finishes_are_failed_episodes_that_claimed_done():
     assert "false finish" not in markdown_table({"onetwovla": {"T": summarize(rs[2:])}})
 
 
+def test_steps_in_place_counts_the_trailing_hold_and_hover():
+    from onetwovla.eval.episodes import STAY_M, steps_in_place
+
+    rng = np.random.default_rng(0)
+    path = np.zeros((30, 7))
+    path[:10, 0] = np.linspace(-0.2, -0.05, 10)  # ten rows on the way in, then in place at the origin
+    assert steps_in_place(path) == 19
+    # a hover that never leaves STAY_M around the last row stays in place
+    hover = path.copy()
+    hover[10:, :3] += rng.uniform(-0.4, 0.4, (20, 3)) * STAY_M / np.sqrt(3)
+    assert steps_in_place(hover) == 19
+    # the fingers closing 3 mm two rows before the end break the run there
+    grip = path.copy()
+    grip[-2:, 6] = -0.003
+    assert steps_in_place(grip) == 1
+    assert steps_in_place(path[:1]) == 0 and steps_in_place(np.zeros((5, 7))) == 4
+    moved_last = path.copy()
+    moved_last[-1, 0] = 0.02
+    assert steps_in_place(moved_last) == 0
+
+
+def test_stalls_are_failed_episodes_that_ended_standing_still_without_a_finish():
+    from onetwovla.eval.episodes import STALL_STEPS
+
+    rs = [
+        _r(False, still_at_end=STALL_STEPS),  # a stall
+        _r(False, still_at_end=STALL_STEPS - 1),  # stood still, but not long enough
+        _r(True, still_at_end=STALL_STEPS + 5),  # succeeded
+        _r(False, still_at_end=STALL_STEPS + 5, claimed_finished=True),  # a false finish instead
+    ]
+    assert [r.stalled for r in rs] == [True, False, False, False]
+    s = summarize(rs)
+    assert (s["stalls"], s["false_finishes"]) == (1, 1)
+    assert "1/4 (25%; 95% CI 5-70%; 1 stopped on a false finish; 1 stalled) |" in markdown_table(
+        {"onetwovla": {"T": s}}
+    )
+    assert "stalled" not in markdown_table({"onetwovla": {"T": summarize(rs[1:3])}})
+
+
 def test_annotated_frames_make_an_mp4(tmp_path):
     img = np.zeros((16, 16, 3), np.uint8)
     frame = annotate(

@@ -13,5 +13,5 @@ policy:
   replan_every: 4
   ensemble_k: 0.01
 dual: {call_every: 20, min_latency_steps: 1}
-backend: {max_reasoning_tokens: 160, noise_scale: 0.0}   # System One: the flow from zero noise (see onetwovla.yaml)
+backend: {max_reasoning_tokens: 160, noise_scale: 0.0}   # System One: the flow from zero noise (not measured at other scales; see onetwovla.yaml)
 timing: parallel

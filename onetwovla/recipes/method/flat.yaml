@@ -12,5 +12,5 @@ policy:
   method: flat
   replan_every: 4
   ensemble_k: 0.01
-backend: {noise_scale: 0.0}                # the flow from zero noise (see onetwovla.yaml)
+backend: {noise_scale: 0.0}                # the flow from zero noise (at 0.5 flat scored 17/20 on Hotpot against 18/20 at 0; see onetwovla.yaml)
 timing: sequential
