@@ -478,12 +478,13 @@ class OneTwoVLA(nn.Module):
         noise: Tensor | None = None,
         use_cache: bool = True,
         generator: torch.Generator | None = None,
-        noise_scale: float = 1.0,
+        noise_scale: float | Tensor = 1.0,
     ) -> Tensor:
         """Euler-integrate the flow from noise to an action chunk.  state (B, T_s, D_s) raw ->
         actions (B, H_a, D_a) raw. Every step reuses the prefix cache (``use_cache``) or recomputes
         prefix and action tokens jointly (reference path). Drawn noise is multiplied by
-        ``noise_scale`` (0: the flow from zero noise, one deterministic chunk)."""
+        ``noise_scale``, a number or one per row (0: the flow from zero noise, one deterministic
+        chunk)."""
         c = self.config
         num_steps = c.num_flow_steps if num_steps is None else num_steps
         state_n = self.normalize_state(self._check_state(state))
@@ -494,7 +495,9 @@ class OneTwoVLA(nn.Module):
         if noise is None:
             noise_dev = generator.device if generator is not None else dev
             noise = torch.randn(shape, generator=generator, device=noise_dev).to(dev)
-            if noise_scale != 1.0:
+            if isinstance(noise_scale, Tensor):
+                noise = noise * noise_scale.to(dev, noise.dtype).reshape(B, 1, 1)
+            elif noise_scale != 1.0:
                 noise = noise_scale * noise
         elif tuple(noise.shape) != shape:
             raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")

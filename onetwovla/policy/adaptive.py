@@ -89,6 +89,15 @@ class PolicyConfig:
     flat_sees_interaction: bool = True
     """Flat baseline: human utterances are appended to its instruction too, as in its training
     samples (``onetwovla.data.supervision``, prefix mode "instruction")."""
+    unstick_after: int = 0
+    """Steps in place (the end effector within ``unstick_radius`` of where it stopped, the fingers
+    within 2 mm) after which each new action chunk is sampled with its flow noise at
+    ``unstick_noise`` instead of the backend's scale; 0: never. A deterministic policy (the flow
+    from zero noise, greedy decisions) that proposes a hold at a still state sees that state
+    again and holds to the end of the episode; the demonstrations stay in place 7 frames at
+    most (``onetwovla.eval.episodes.STALL_STEPS``)."""
+    unstick_noise: float = 1.0
+    unstick_radius: float = 0.01
 
     def __post_init__(self) -> None:
         if self.method not in ("onetwovla", "flat", "dual_system"):
@@ -99,6 +108,11 @@ class PolicyConfig:
             raise ValueError(f"PolicyConfig.replan_every must be >= 1, got {self.replan_every}")
         if self.max_consecutive_reasoning < 1:
             raise ValueError("PolicyConfig.max_consecutive_reasoning must be >= 1")
+        if self.unstick_after < 0 or self.unstick_noise < 0 or self.unstick_radius <= 0:
+            raise ValueError(
+                "PolicyConfig.unstick_after and unstick_noise must be >= 0 and unstick_radius > 0, got "
+                f"{self.unstick_after}, {self.unstick_noise}, {self.unstick_radius}"
+            )
         if (
             sorted(self.state_offsets, reverse=True) != list(self.state_offsets)
             or min(self.state_offsets) != 0
@@ -284,6 +298,7 @@ class _StatefulPolicy(TensorDictModuleBase):
         hist = st[L.PROPRIO_HISTORY]
         hist[~fresh] = torch.cat([hist[~fresh, 1:], proprio[~fresh, None]], dim=1)
         hist[fresh] = proprio[fresh, None].expand(-1, hist.shape[1], -1)
+        self._track_place(st, proprio, fresh)
 
         # human text is appended to the instruction from then on (Sec. 3.1)
         count = _as_count(td.get(L.OBS_UTTERANCE_COUNT), n)
@@ -324,9 +339,23 @@ class _StatefulPolicy(TensorDictModuleBase):
     def _step(self, td, st, obs, hold) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _track_place(self, st: dict, proprio: torch.Tensor, fresh: torch.Tensor) -> None:
+        """Count the steps the robot has stayed in place (``PolicyConfig.unstick_after``)."""
+        anchor = st[L.PLACE_ANCHOR]
+        ee = (proprio[:, :3] - anchor[:, :3]).norm(dim=-1) < self.cfg.unstick_radius
+        stay = ~fresh & ee & ((proprio[:, L.PROPRIO_GRIPPER] - anchor[:, L.PROPRIO_GRIPPER]).abs() < 0.002)
+        st[L.IN_PLACE] = torch.where(stay, st[L.IN_PLACE] + 1, torch.zeros_like(st[L.IN_PLACE]))
+        anchor[~stay] = proprio[~stay]
+
     def _act(self, st: dict, obs: ObsBatch, idx: torch.Tensor, cache) -> None:
         chunk = torch.zeros(st[L.CHUNKS].shape[0], self.layout.action_horizon, self.layout.action_dim)
-        chunk[idx] = self.backend.act(cache, obs.state[idx]).float()
+        stuck = (st[L.IN_PLACE][idx] >= self.cfg.unstick_after) if self.cfg.unstick_after else None
+        if stuck is not None and bool(stuck.any()):
+            scale = torch.full((len(idx),), float(self.backend.noise_scale))
+            scale[stuck] = self.cfg.unstick_noise
+            chunk[idx] = self.backend.act(cache, obs.state[idx], noise_scale=scale).float()
+        else:
+            chunk[idx] = self.backend.act(cache, obs.state[idx]).float()
         mask = torch.zeros(st[L.CHUNKS].shape[0], dtype=torch.bool)
         mask[idx] = True
         ensemble.push(st[L.CHUNKS], st[L.CHUNK_AGE], chunk, mask)

@@ -147,14 +147,15 @@ class ModelBackend:
         return texts, lens
 
     @torch.no_grad()
-    def act(self, cache, state: torch.Tensor) -> torch.Tensor:
+    def act(self, cache, state: torch.Tensor, noise_scale: torch.Tensor | None = None) -> torch.Tensor:
+        """An action chunk per row; ``noise_scale`` (B,) overrides the backend's scale per row."""
         dev = next(self.model.parameters()).device
         return self.model.sample_actions(
             cache,
             state.to(dev).float(),
             num_steps=self.num_flow_steps,
             generator=self.generator,
-            noise_scale=self.noise_scale,
+            noise_scale=self.noise_scale if noise_scale is None else noise_scale.to(dev),
         ).cpu()
 
 

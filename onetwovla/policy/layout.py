@@ -75,6 +75,8 @@ CONSECUTIVE = "policy.consecutive_reasoning"
 STARTED = "policy.started"
 FINISHED = "policy.finished"
 HOLD_STEPS = "policy.hold_steps"
+IN_PLACE = "policy.in_place"
+PLACE_ANCHOR = "policy.place_anchor"
 NUM_REASONING = "policy.num_reasoning"
 NUM_UNPARSEABLE = "policy.num_unparseable"
 NUM_TRUNCATED = "policy.num_truncated"
@@ -158,6 +160,8 @@ class StateLayout:
             STARTED: ((), b, 0),
             FINISHED: ((), b, 0),
             HOLD_STEPS: ((), i64, 0),
+            IN_PLACE: ((), i64, 0),
+            PLACE_ANCHOR: ((self.state_dim,), f32, 0),
             NUM_REASONING: ((), i64, 0),
             NUM_UNPARSEABLE: ((), i64, 0),
             NUM_TRUNCATED: ((), i64, 0),

@@ -18,6 +18,7 @@ class FakeBackend:
     state_history = 3
     uses_objects = True
     uses_pixels = False
+    noise_scale = 0.0
 
     def __init__(self, decide=None, reason=None, chunk_value=None):
         self.decide_fn = decide or (lambda text: keys.BOA)
@@ -26,6 +27,7 @@ class FakeBackend:
         self.prefixes: list[str] = []
         self.reason_prefixes: list[str] = []
         self.act_states: list[torch.Tensor] = []
+        self.act_noise: list[torch.Tensor | None] = []  # the per-row noise scale of each act call
         self._texts: list[str] = []
         self._objects = None
 
@@ -43,8 +45,9 @@ class FakeBackend:
         self.reason_prefixes += [self._texts[int(r)] for r in cache["row"]]
         return texts, [len(t.split()) for t in texts]
 
-    def act(self, cache, state):
+    def act(self, cache, state, noise_scale=None):
         self.act_states.append(state.clone())
+        self.act_noise.append(None if noise_scale is None else noise_scale.clone())
         rows = cache["row"]
         out = torch.zeros(len(rows), self.action_horizon, self.action_dim)
         if self.chunk_value is not None:

@@ -122,3 +122,10 @@ def test_noise_scale_scales_the_flow_samplers_starting_noise():
     assert torch.equal(a1, ref1)
     with pytest.raises(ValueError, match="noise_scale"):
         ModelBackend(be.model, be.tok, noise_scale=-1.0)
+    # one scale per row: row 0 from zero noise, row 1 from the generator's unit draw
+    be.generator = torch.Generator().manual_seed(5)
+    mixed = be.act(cache, obs.state, noise_scale=torch.tensor([0.0, 1.0]))
+    draw = torch.randn(shape, generator=torch.Generator().manual_seed(5))
+    draw[0] = 0.0
+    assert torch.allclose(mixed, be.model.sample_actions(cache, obs.state, noise=draw), atol=1e-6)
+    assert torch.allclose(mixed[0], a0[0], atol=1e-6)

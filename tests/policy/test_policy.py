@@ -167,6 +167,33 @@ def test_unparseable_reasoning_keeps_previous_r_and_is_counted_and_loops_are_bou
     assert lat.reasoning_call("a b c d e f g h i j", 99) == pytest.approx(lat.reasoning(13))  # 1.3 per word
 
 
+@pytest.mark.parametrize(
+    "step,want",
+    [
+        (0.0, [None, None] + [0.7] * 7),  # never moves: stuck from its third step in place on
+        (0.002, [None, None, 0.7, 0.7, 0.7, None, None, None, 0.7]),  # creeps out of 1 cm, restarts
+        (0.05, [None] * 9),  # moves 5 cm per step
+    ],
+)
+def test_a_robot_in_place_too_long_gets_its_next_chunks_with_noise(step, want):
+    """unstick_after: once the end effector has stayed within unstick_radius (1 cm) of where it
+    stopped for that many steps, the act calls carry unstick_noise for that env (step 0 reasons,
+    so the first act call is at step 1)."""
+    be = FakeBackend(chunk_value=step)
+    cfg = PolicyConfig(replan_every=1, unstick_after=3, unstick_noise=0.7)
+    td = _env(horizon=12).rollout(10, OneTwoPolicy(be, cfg, LAYOUT), break_when_any_done=False)
+    got = [None if n is None else round(float(n.item()), 4) for n in be.act_noise]
+    assert got == want
+    if step == 0.0:
+        assert td["next", L.IN_PLACE].tolist() == list(range(10))
+    # off by default: no call carries a scale
+    be = FakeBackend(chunk_value=0.0)
+    _env(horizon=12).rollout(10, OneTwoPolicy(be, PolicyConfig(replan_every=1), LAYOUT))
+    assert be.act_noise == [None] * 9
+    with pytest.raises(ValueError, match="unstick"):
+        PolicyConfig(unstick_after=-1)
+
+
 def test_finished_reasoning_stops_the_robot():
     done = ReasoningContent(scene="Done.", plan=("Reach.",), history=("Reach.",), next_step="Task finished.")
     be = FakeBackend(chunk_value=0.5, reason=lambda t: done.render())

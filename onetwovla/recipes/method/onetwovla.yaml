@@ -32,12 +32,16 @@ policy:                                    # onetwovla.policy.PolicyConfig
   act_after_unparseable: true              # the query after an unparseable reasoning acts on the R in force
   stop_at_repeated_field: true             # read generated R up to a repeated field label (a missed end token)
   hold_for_latency: false                  # true: stand still for the modelled reasoning latency
-# noise_scale: the flow's starting noise is drawn at this scale (1.0 samples the learned
-# distribution, as pi0 does; 0 integrates from zero noise, as ACT decodes with a zero latent, one
-# deterministic chunk per observation). 0.5: at 0 the robot stalls where the demonstrations hold
-# still, most of all after the human's answer on hotpot_hri (four checkpoints: 27/80 at 0, 53/80
-# at 0.5; three of them at 0.25: 30/60 against 42/60), while elsewhere 0 did a little better
-# (Hotpot 44/60 against 39/60, the recovery tasks 75/120 against 67/120) (docs/results.md,
-# "Zero flow noise stalls OneTwoVLA where it held still"). method.backend.noise_scale=0.0 restores it.
-backend: {max_reasoning_tokens: 160, temperature: 0.0, noise_scale: 0.5}
+  unstick_after: 20                        # steps within 1 cm after which chunks are sampled at unstick_noise
+  unstick_noise: 1.0
+# noise_scale 0: each chunk is the flow integrated from zero noise (as ACT decodes with a zero
+# latent); 1.0 samples the learned distribution, as pi0 does. On Hotpot 0 left fewer missed grasps
+# (docs/results.md). But a deterministic policy that proposes a hold at a still state sees that
+# state again: on hotpot_hri it held over the pot after the human's answer to the end of the
+# episode (four checkpoints 27/80; one 0/20 with 19 stalls). policy.unstick_after (above) samples
+# the chunks at noise 1.0 once the robot has stayed in place 20 steps (the demonstrations: 7 at
+# most): 64/80 on those checkpoints and 60/80 on four Hotpot ones, where 0 alone gave 60/80 and
+# 0.5 everywhere 53/80 and 50/80 (docs/results.md, "Zero flow noise stalls OneTwoVLA where it held
+# still"). method.policy.unstick_after=0 turns it off.
+backend: {max_reasoning_tokens: 160, temperature: 0.0, noise_scale: 0.0}
 timing: sequential                         # the robot stands still while it reasons
