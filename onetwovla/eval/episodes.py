@@ -38,13 +38,9 @@ from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 REFERENCE_TYPES: tuple[str, ...] = ("name", "spatial", "attribute", "semantic")
-STAY_M = 0.01
-"""An end effector within this distance (1 cm) of where the episode ended, with the fingers within
-``STAY_GRIP_M`` of their last opening, counts as staying in place (a hold, or a hover too small to
-get anywhere: the scripted experts move up to 3 cm per step)."""
-STAY_GRIP_M = 0.002
 STALL_STEPS = 40
 """Steps in place (2 s at 20 Hz) at the end of a failed episode that make it a stall. The
 demonstrations never stay in place that long: the experts hold still 4 frames at a reasoning point
@@ -52,15 +48,16 @@ and the simulated human answers 3 frames after a question (the longest such run 
 ``hotpot_hri``, ``hotpot_regrasp`` and ``hotpot_recovery`` collections is 7 frames)."""
 
 
-def steps_in_place(proprio: np.ndarray) -> int:
-    """Trailing steps of a proprio path (T, 7) that stay in place (``STAY_M``, ``STAY_GRIP_M``)
-    around its last row: 0 when the last step moved, ``T - 1`` when the robot never left."""
-    p = np.asarray(proprio, dtype=np.float64)
+def steps_in_place(proprio) -> int:
+    """Trailing steps of a proprio path (T, 7) that stay in place around its last row
+    (:func:`onetwovla.policy.layout.in_place`, the rule the policy's ``unstick_after`` counts by):
+    0 when the last step moved, ``T - 1`` when the robot never left."""
+    from onetwovla.policy.layout import in_place
+
+    p = torch.as_tensor(np.asarray(proprio), dtype=torch.float64)
     if len(p) < 2:
         return 0
-    ee_near = np.linalg.norm(p[:, :3] - p[-1, :3], axis=-1) < STAY_M
-    near = ee_near & (np.abs(p[:, 6] - p[-1, 6]) < STAY_GRIP_M)
-    away = np.flatnonzero(~near)
+    away = torch.nonzero(~in_place(p, p[-1])).flatten()
     return len(p) - 1 - (int(away[-1]) + 1 if len(away) else 0)
 
 

@@ -97,7 +97,7 @@ class PolicyConfig:
     again and holds to the end of the episode; the demonstrations stay in place 7 frames at
     most (``onetwovla.eval.episodes.STALL_STEPS``)."""
     unstick_noise: float = 1.0
-    unstick_radius: float = 0.01
+    unstick_radius: float = L.STAY_M
 
     def __post_init__(self) -> None:
         if self.method not in ("onetwovla", "flat", "dual_system"):
@@ -342,8 +342,7 @@ class _StatefulPolicy(TensorDictModuleBase):
     def _track_place(self, st: dict, proprio: torch.Tensor, fresh: torch.Tensor) -> None:
         """Count the steps the robot has stayed in place (``PolicyConfig.unstick_after``)."""
         anchor = st[L.PLACE_ANCHOR]
-        ee = (proprio[:, :3] - anchor[:, :3]).norm(dim=-1) < self.cfg.unstick_radius
-        stay = ~fresh & ee & ((proprio[:, L.PROPRIO_GRIPPER] - anchor[:, L.PROPRIO_GRIPPER]).abs() < 0.002)
+        stay = ~fresh & L.in_place(proprio, anchor, self.cfg.unstick_radius)
         st[L.IN_PLACE] = torch.where(stay, st[L.IN_PLACE] + 1, torch.zeros_like(st[L.IN_PLACE]))
         anchor[~stay] = proprio[~stay]
 

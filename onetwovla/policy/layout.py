@@ -58,6 +58,18 @@ INSTRUCTION_LEN = "instruction.len"
 UTTERANCE_BYTES = "human_utterance.bytes"
 UTTERANCE_LEN = "human_utterance.len"
 PROPRIO_GRIPPER = 6  # proprio column of the gripper width
+STAY_M = 0.01
+"""An end effector within this distance (1 cm) of a reference pose, with the fingers within
+``STAY_GRIP_M`` of its opening, counts as staying in place (a hold, or a hover too small to get
+anywhere: the scripted experts move up to 3 cm per step)."""
+STAY_GRIP_M = 0.002
+
+
+def in_place(proprio: torch.Tensor, ref: torch.Tensor, radius: float = STAY_M) -> torch.Tensor:
+    """(...) bool: proprio rows (..., D_s) within ``radius`` and ``STAY_GRIP_M`` of ``ref``."""
+    ee = (proprio[..., :3] - ref[..., :3]).norm(dim=-1) < radius
+    return ee & ((proprio[..., PROPRIO_GRIPPER] - ref[..., PROPRIO_GRIPPER]).abs() < STAY_GRIP_M)
+
 
 REASONING = "policy.reasoning"
 REASONING_LEN = "policy.reasoning_len"

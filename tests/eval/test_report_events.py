@@ -237,7 +237,8 @@ def test_false_finishes_are_failed_episodes_that_claimed_done():
 
 
 def test_steps_in_place_counts_the_trailing_hold_and_hover():
-    from onetwovla.eval.episodes import STAY_M, steps_in_place
+    from onetwovla.eval.episodes import steps_in_place
+    from onetwovla.policy.layout import STAY_M
 
     rng = np.random.default_rng(0)
     path = np.zeros((30, 7))
