@@ -36,16 +36,8 @@ from onetwovla.data import keys
 from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
 from onetwovla.modules.reference import reference_encode_prefix, reference_reasoning, reference_sample_actions
 
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_common import cpu_name  # noqa: E402
 
 
 def _batch(cfg: OneTwoVLAConfig, n_text: int) -> TensorDict:
@@ -157,7 +149,7 @@ def main() -> None:
     print("# OneTwoVLA step latency (paper Appendix, computation-time table)")
     print(f"command : {' '.join([os.path.basename(sys.executable), *sys.argv])}")
     print(
-        f"machine : {_cpu_name()}, {os.cpu_count()} logical CPUs, load avg {os.getloadavg()[0]:.2f} "
+        f"machine : {cpu_name()}, {os.cpu_count()} logical CPUs, load avg {os.getloadavg()[0]:.2f} "
         f"(1 min) at start, torch threads {torch.get_num_threads()}"
     )
     print(f"versions: python {platform.python_version()}, torch {torch.__version__}")
