@@ -86,7 +86,11 @@ def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, 
 def test_baselines_keep_pi0s_layout_without_state_token_or_reference_frame():
     from onetwovla.train.recipe import model_overrides
 
-    assert model_overrides(compose(["method=onetwovla"])) == {}  # tiny's default: no token, references
+    # OneTwoVLA: tiny's prefix (no state token, reference frame) and s_t for the decision alone
+    assert model_overrides(compose(["method=onetwovla"])) == {"decision_state": True}
+    assert model_overrides(compose(["method=onetwovla_vl"])) == {"decision_state": True}
+    off = compose(["method=onetwovla", "+model.overrides.decision_state=false"])
+    assert model_overrides(off) == {"decision_state": False}
     for method in ("flat", "dual_system"):
         pi0 = {"state_token": False, "use_reference": False}
         assert model_overrides(compose([f"method={method}"])) == pi0

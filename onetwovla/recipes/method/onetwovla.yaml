@@ -4,9 +4,16 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # +model.overrides.state_token=true puts s_t in the prefix too: the decision then sees a grasp that
 # closed on nothing (where the demonstrations hold such failures), but on plain Hotpot it did not
 # help and it reads a missed strainer grasp as the end of the task (docs/results.md).
-# +model.overrides.decision_state=true gives s_t to the decision alone (a small head at [EOP]; the
-# prefix and the reasoning never see it), so a miss can start a reasoning without the reasoning
-# learning to read a closed gripper as a finished task.
+# decision_state gives s_t to the decision alone (a small head at [EOP]; the prefix and the reasoning
+# never see it), so a grasp that closed on nothing can start a reasoning without the reasoning
+# learning to read a closed gripper as a finished task. Object rows hold no gripper, so without it
+# the decision did not reason at a missed grasp (P([BOR]) 0.10 inside failure intervals, 0.11
+# before them). With the recovery tasks' retry that names its plan step it recovered 63 of 103
+# misses on hotpot_recovery and hotpot_regrasp (two training seeds each; 5 of 41 with neither option
+# in the capability rerun) and was level on Hotpot and hotpot_hri (docs/results.md, "The proprio
+# for the decision alone").
+# +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default).
+model_overrides: {decision_state: true}
 # "+model.overrides.reference_blank_columns=[x,y,z,yaw_sin,yaw_cos,tilt,held,grasp_dx,grasp_dy,grasp_dz]"
 # leaves the pose and the columns measured from the gripper out of the reference rows (they keep
 # which objects were visible and what they look like). On hotpot_regrasp it took OneTwoVLA from

@@ -1,9 +1,11 @@
 # Hotpot with injected strainer-grasp failures (paper Sec. 4.2): 30% of the demonstrations recover
-# from a misaligned grasp; every evaluation episode has the failure.
+# from a misaligned grasp; every evaluation episode has the failure. The failure's next step names
+# the plan step being retried (retry_step: plan, as in hotpot_regrasp.yaml);
+# onetwovla-collect recipe=hotpot_recovery +env.retry_step=retract keeps the paper's wording.
 id: hotpot_recovery
 name: Hotpot
 dataset: ${root}/data/${task.id}
-collect: {episodes: 150, seed: 0, failures: 0.3, interaction: 0.0}
+collect: {episodes: 150, seed: 0, failures: 0.3, interaction: 0.0, env: {retry_step: plan}}
 env_kwargs: {}
-eval_env_kwargs: {misalign_prob: 1.0}
+eval_env_kwargs: {misalign_prob: 1.0, retry_step: plan}
 required_fields: [scene, plan, history, next_step]

@@ -1,10 +1,15 @@
 # Hotpot with missed ingredient grasps: in the demonstrations each ingredient's first grasp misses
 # with p = 0.3 (it slides 3.5 cm as the gripper comes down; a "failure" reasoning, then a regrasp);
 # in evaluation every first grasp misses, so each episode tests recovery from a missed grasp.
+# retry_step: plan -- the failure's next step names the plan step being retried (the appendix's
+# retry(p_k)), so the regrasp is commanded as the first grasp was; the scene still says the grasp
+# missed. With the paper's "Retract ... and try grasping again" (onetwovla-collect
+# recipe=hotpot_regrasp +env.retry_step=retract) OneTwoVLA's retries followed the plate, not the
+# food (docs/results.md, "A retry that names its plan step").
 id: hotpot_regrasp
 name: Hotpot
 dataset: ${root}/data/${task.id}
-collect: {episodes: 100, seed: 0, failures: 0.0, interaction: 0.0, env: {food_miss_prob: 0.3}}
+collect: {episodes: 100, seed: 0, failures: 0.0, interaction: 0.0, env: {food_miss_prob: 0.3, retry_step: plan}}
 env_kwargs: {}
-eval_env_kwargs: {food_miss_prob: 1.0}
+eval_env_kwargs: {food_miss_prob: 1.0, retry_step: plan}
 required_fields: [scene, plan, history, next_step]
