@@ -151,7 +151,7 @@ class OneTwoVLAConfig:
     not see it: a closed gripper can tell the decision that a grasp missed, but it cannot teach
     the reasoning to call the task finished. The action expert reads s_t either way, as in pi0.
     A sample without proprio (``STATE_IS_PAD``, vision-language data) skips the term. Off by
-    default (pi0 has no such head)."""
+    default (pi0 has no such head); the ``onetwovla`` method recipe turns it on."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     reference_blank_columns: tuple[int, ...] = ()

@@ -87,11 +87,17 @@ def test_a_task_recipe_gives_the_collection_its_defaults():
     )
     # what the command line set wins; env switches merge key by key
     cfg = from_recipe(
-        CollectConfig(recipe="hotpot_regrasp", episodes=3, root="here", env={"interaction": True}),
+        CollectConfig(
+            recipe="hotpot_regrasp",
+            episodes=3,
+            root="here",
+            env={"interaction": True, "retry_step": "retract"},
+        ),
         given={"episodes", "root", "env"},
     )
     assert (cfg.task, cfg.episodes, cfg.root) == ("Hotpot", 3, "here")
-    assert cfg.env == {"food_miss_prob": 0.3, "interaction": True}
+    assert cfg.env == {"food_miss_prob": 0.3, "retry_step": "retract", "interaction": True}
+    assert from_recipe(CollectConfig(recipe="hotpot_regrasp")).env["retry_step"] == "plan"
     assert from_recipe(CollectConfig(task="Cocktail")) == CollectConfig(task="Cocktail")
     with pytest.raises(ValueError, match=r"recipe='hotpot': fill it in first, collect\(from_recipe"):
         collect(CollectConfig(recipe="hotpot"))  # not silently collected with the CLI's defaults

@@ -27,7 +27,7 @@ Switches:
   ``"plan"`` names the plan step being retried, verbatim (the paper's appendix: the next step is
   ``retry(p_k)``, "optionally preceded by a retraction"), so a policy that reads R in its prefix
   reads the same command for a regrasp as for the first grasp. The scene description still says
-  the grasp failed.
+  the grasp failed. The ``hotpot_recovery`` and ``hotpot_regrasp`` recipes collect with ``"plan"``.
 """
 
 from __future__ import annotations
