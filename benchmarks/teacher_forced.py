@@ -10,13 +10,21 @@ distribution, so differences between policies here are differences in what they 
 what their own mistakes lead to.
 
     MUJOCO_GL=egl python benchmarks/teacher_forced.py RUN [RUN ...] [--task Hotpot] [--episodes 4]
-        [--seed-base 1000000] [--position-shift 0] [--seed 0] [--threads 1] [--out-dir benchmarks/results]
+        [--seed-base 1000000] [--env key=value ...] [--position-shift 0] [--seed 0] [--threads 1]
+        [--out-dir benchmarks/results]
 
 ``RUN`` is ``method=path``: a run or checkpoint folder and its method (``onetwovla``, ``flat``), e.g.
 ``onetwovla=runs/long/hotpot/onetwovla``; ``dual_system=RUN`` scores System One (with ``--reasoner``,
 System Two's run, answering on its own schedule). ``--position-shift N`` moves the action tokens' rotary
 positions by N (a probe of how much a model leans on positions). Writes ``teacher_forced.md``
 under ``--out-dir``.
+
+``--env`` passes env constructor arguments (``--env misalign_prob=1.0``: every first strainer
+grasp on Hotpot misses). A second table then splits the chunks by phase: ``retry`` (proposed
+after a missed grasp and before the next one that holds: the simulator's ``failure_active``) and
+``other``, and for the retry chunks whose expert end point moves at least 1 cm horizontally, the
+median ratio of the proposed horizontal move to the expert's (1: the policy re-aligns as far as
+the expert; below 1, it falls short).
 """
 
 from __future__ import annotations
@@ -37,19 +45,39 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
     RESULTS_DIR,
     Report,
+    env_kwargs,
     header_lines,
     labelled_runs,
     load_policy,
     policy_episodes,
 )
 
+MIN_MOVE_M = 0.01
+"""Expert chunks that move less than this horizontally get no horizontal-move ratio."""
+
+
+def horizontal_reach(end: np.ndarray, expert_end: np.ndarray) -> float:
+    """The proposed chunk's horizontal move over the expert's (end points of the summed position
+    deltas); NaN where the expert moves less than ``MIN_MOVE_M``."""
+    moved = float(np.hypot(*expert_end[:2]))
+    return float(np.hypot(*end[:2])) / moved if moved >= MIN_MOVE_M else float("nan")
+
 
 def chunk_errors(
-    run: str, method: str, task: str, seeds: list[int], shift: int = 0, reasoner: str | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """End-point errors (m) of every chunk the policy proposes along expert-driven episodes, and
-    each chunk's share of steps whose gripper target disagrees with the expert's about open/closed
-    (``reasoner``: System Two's run folder for ``method="dual_system"``)."""
+    run: str,
+    method: str,
+    task: str,
+    seeds: list[int],
+    shift: int = 0,
+    reasoner: str | None = None,
+    env: dict | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """End-point errors (m) of every chunk the policy proposes along expert-driven episodes (envs
+    built with ``env``), each chunk's share of steps whose gripper target disagrees with the
+    expert's about open/closed, whether it was proposed in a retry (after a missed grasp, before
+    the next one that holds), and the ratio of its horizontal move to the expert's (NaN where the
+    expert's moves less than 1 cm; ``reasoner``: System Two's run folder for
+    ``method="dual_system"``)."""
     from onetwovla.envs.base import MAX_WIDTH
     from onetwovla.eval.expert import ExpertDriven
 
@@ -57,14 +85,15 @@ def chunk_errors(
     backend = policy.backend
     act, horizon = backend.act, backend.action_horizon
     expert: list[ExpertDriven] = []
-    proposed: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, end point of the deltas, gripper)
+    proposed: list[tuple[int, np.ndarray, np.ndarray, bool]] = []  # (step, end point, gripper, retry)
 
     def recording_act(cache, state):
         if shift:
             cache = dataclasses.replace(cache, next_pos=cache.next_pos + shift)
         chunk = act(cache, state)
         c = chunk[0].numpy()
-        proposed.append((len(expert[0].actions), c[:, :3].sum(0), c[:, -1].copy()))
+        retry = bool(getattr(expert[0].unwrapped, "failure_active", False))
+        proposed.append((len(expert[0].actions), c[:, :3].sum(0), c[:, -1].copy(), retry))
         return chunk
 
     def wrap(env):
@@ -75,18 +104,23 @@ def chunk_errors(
     backend.act = recording_act
     errors: list[float] = []
     gripper: list[float] = []
+    retries: list[bool] = []
+    reach: list[float] = []
     half = MAX_WIDTH / 2
     try:
-        for driven in policy_episodes(policy, layout, task, seeds, wrap):
+        for driven in policy_episodes(policy, layout, task, seeds, wrap, env_kwargs=env):
             done = np.asarray(driven.actions)
-            for t, end, width in proposed:
+            for t, end, width, retry in proposed:
                 if t + horizon <= len(done):
                     ref = done[t : t + horizon]
-                    errors.append(float(np.linalg.norm(end - ref[:, :3].sum(0))))
+                    ref_end = ref[:, :3].sum(0)
+                    errors.append(float(np.linalg.norm(end - ref_end)))
                     gripper.append(float(np.mean((width < half) != (ref[:, -1] < half))))
+                    retries.append(retry)
+                    reach.append(horizontal_reach(end, ref_end))
     finally:
         backend.act = act
-    return np.asarray(errors), np.asarray(gripper)
+    return np.asarray(errors), np.asarray(gripper), np.asarray(retries, bool), np.asarray(reach)
 
 
 def main() -> None:
@@ -95,6 +129,7 @@ def main() -> None:
     p.add_argument("--task", default="Hotpot")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--seed-base", type=int, default=1_000_000)
+    p.add_argument("--env", action="append", default=[], help="env constructor key=value")
     p.add_argument("--position-shift", type=int, default=0)
     p.add_argument("--reasoner", default=None, help="System Two's run folder for dual_system=RUN")
     p.add_argument("--seed", type=int, default=0, help="torch seed of the flow noise, per run")
@@ -103,23 +138,46 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]
+    env = env_kwargs(args.env)
     rep = Report("teacher_forced", args.out_dir)
     rep.add(
         *header_lines("Teacher-forced action precision"),
         "",
         f"- task {args.task}, held-out seeds {seeds[0]}..{seeds[-1]}, the scripted expert drives the robot;"
-        f" action-token position shift {args.position_shift}",
+        f" action-token position shift {args.position_shift}; env {env or 'the default'}",
         "",
         "| method | run | chunks | median error (cm) | mean (cm) | 90th percentile (cm)"
         " | gripper disagreement |",
         "|---|---|---|---|---|---|---|",
     )
+    phases = []
     for method, run in labelled_runs(p, args.runs, "method=path"):
         torch.manual_seed(args.seed)  # the flow noise: every run draws the same
-        e, g = chunk_errors(run, method, args.task, seeds, args.position_shift, args.reasoner)
+        e, g, retry, reach = chunk_errors(
+            run, method, args.task, seeds, args.position_shift, args.reasoner, env
+        )
         e = e * 100
         stats = f"{np.median(e):.2f} | {e.mean():.2f} | {np.percentile(e, 90):.2f} | {100 * g.mean():.1f}%"
         rep.add(f"| {method} | {run} | {len(e)} | {stats} |")
+        if retry.any():
+            for name, m in (("retry", retry), ("other", ~retry)):
+                r = reach[m & ~np.isnan(reach)]
+                ratio = f"{np.median(r):.2f} ({len(r)})" if len(r) else "-"
+                phases.append(
+                    f"| {method} | {run} | {name} | {int(m.sum())} | {np.median(e[m]):.2f}"
+                    f" | {100 * g[m].mean():.1f}% | {ratio} |"
+                )
+    if phases:
+        rep.add(
+            "",
+            "By phase (retry: after a missed grasp, before the next grasp that holds); horizontal move:"
+            " the median ratio of the proposed chunk's horizontal move to the expert's, over the chunks"
+            " whose expert move is at least 1 cm (how many):",
+            "",
+            "| method | run | phase | chunks | median error (cm) | gripper disagreement | horizontal move |",
+            "|---|---|---|---|---|---|---|",
+            *phases,
+        )
     rep.write()
 
 

@@ -202,3 +202,14 @@ def test_labelled_runs_splits_at_the_first_equals_and_names_a_bad_argument():
     assert labelled_runs(p, ["A=runs/a", "B=x=y"]) == [("A", "runs/a"), ("B", "x=y")]
     with pytest.raises(SystemExit):
         labelled_runs(p, ["runs/a"])
+
+
+def test_teacher_forced_horizontal_reach_is_the_share_of_the_experts_move():
+    from teacher_forced import horizontal_reach
+
+    expert = np.array([0.03, 0.04, -0.02])  # 5 cm across
+    assert horizontal_reach(np.array([0.03, 0.04, 0.0]), expert) == pytest.approx(1.0)
+    assert horizontal_reach(np.array([0.0, 0.01, -0.02]), expert) == pytest.approx(0.2)
+    assert horizontal_reach(np.zeros(3), expert) == 0.0
+    # the expert stays within 1 cm horizontally (a descent): no ratio
+    assert np.isnan(horizontal_reach(np.array([0.02, 0.0, 0.0]), np.array([0.005, 0.005, -0.03])))
