@@ -20,11 +20,11 @@ positions by N (a probe of how much a model leans on positions). Writes ``teache
 under ``--out-dir``.
 
 ``--env`` passes env constructor arguments (``--env misalign_prob=1.0``: every first strainer
-grasp on Hotpot misses). A second table then splits the chunks by phase: ``retry`` (proposed
-after a missed grasp and before the next one that holds: the simulator's ``failure_active``) and
-``other``, and for the retry chunks whose expert end point moves at least 1 cm horizontally, the
-median ratio of the proposed horizontal move to the expert's (1: the policy re-aligns as far as
-the expert; below 1, it falls short).
+grasp on Hotpot misses). Where the expert misses a grasp (the simulator's ``failure_active``), a
+second table splits the chunks by phase: ``retry`` (proposed after the miss and before the next
+grasp that holds) and ``other``, each with the median ratio of the proposed chunk's horizontal
+move to the expert's over the chunks whose expert end point moves at least 1 cm across (1: the
+policy re-aligns as far as the expert; below 1, it falls short).
 """
 
 from __future__ import annotations
