@@ -108,6 +108,7 @@ def assemble(
                     reference=ref if current is not None else None,
                     interaction=tuple(turns),
                     question=Question(_clean(turn.question), _clean(turn.answer), after),
+                    event="question",
                 )
             )
             turns = [*turns, robot_line(turn.question), human_line(turn.answer)]
@@ -133,6 +134,7 @@ def assemble(
                 updated=updated,
                 reference=ref if current is not None else None,
                 interaction=tuple(turns),
+                event=p.kind,
             )
         )
         current, ref, cursor = updated, (p.start, p.end), p.end

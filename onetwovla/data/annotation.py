@@ -8,6 +8,12 @@ A demonstration of ``num_frames`` frames is cut into contiguous intervals ``[sta
 * ``acting`` intervals carry the latest R, optionally an ``outdated`` R with its reference frames
   (used to teach ``[BOR]`` from outdated reasoning).
 
+A reasoning interval may name the ``event`` that opened it (one of ``EVENTS``: the episode's
+start, a completed subtask, a failure, the robot's question or the human's answer, a human
+interjection). The supervision does not read it; the training sampler uses it to find the acting
+frames that follow a failure. ``to_cot`` writes it as a segment's ``event``, a field of its own
+(the authors' segments have none).
+
 ``reference`` is the frame range ``[a, b)`` whose images were seen when R was produced (the
 reference images I_ref are drawn from it). Grounding episodes give ``grounding`` alternatives:
 equivalent (instruction, R, R_hat) triples (by name, spatial, attribute, semantic).
@@ -42,6 +48,8 @@ log = logging.getLogger(__name__)
 REASONING = "reasoning"
 ACTING = "acting"
 KINDS = (REASONING, ACTING)
+FAILURE = "failure"
+EVENTS = ("start", "subtask", FAILURE, "question", "answer", "intervention")
 
 
 class AnnotationError(ValueError):
@@ -103,6 +111,8 @@ class Interval:
     question: Question | None = None
     intervention: Intervention | None = None
     grounding: tuple[GroundingAlternative, ...] = ()
+    event: str | None = None
+    """What opened a reasoning interval (one of ``EVENTS``); None: not recorded."""
 
     def __post_init__(self) -> None:
         for name in ("reference", "outdated_reference"):
@@ -246,6 +256,9 @@ class EpisodeAnnotation:
             not isinstance(iv.intervention, Intervention) or not iv.intervention.utterance.strip()
         ):
             raise AnnotationError(ep, i, "intervention", "needs a non-empty utterance")
+        if iv.event is not None and (not iv.is_reasoning or iv.event not in EVENTS):
+            what = f"must be one of {EVENTS}" if iv.is_reasoning else "only reasoning intervals have an event"
+            raise AnnotationError(ep, i, "event", f"{what}, got {iv.event!r}")
         if iv.is_reasoning:
             if iv.updated is None and not iv.grounding:
                 raise AnnotationError(
@@ -273,6 +286,22 @@ class EpisodeAnnotation:
     @property
     def reasoning_intervals(self) -> tuple[Interval, ...]:
         return tuple(iv for iv in self.intervals if iv.is_reasoning)
+
+    @property
+    def has_events(self) -> bool:
+        """Whether any reasoning interval records the event that opened it."""
+        return any(iv.event is not None for iv in self.intervals)
+
+    def after_failure(self) -> tuple[Interval, ...]:
+        """The acting intervals between a failure's reasoning and the next reasoning interval: the
+        retry (retract, re-approach, regrasp) that recovers from the failure."""
+        out, active = [], False
+        for iv in self.intervals:
+            if iv.is_reasoning:
+                active = iv.event == FAILURE
+            elif active:
+                out.append(iv)
+        return tuple(out)
 
     # ------------------------------------------------------------------ dict round trip
     def to_dict(self) -> dict:
@@ -378,6 +407,8 @@ def _interval_to_dict(iv: Interval) -> dict:
             {"instruction": g.instruction, "reasoning": _rc_to(g.reasoning), "updated": _rc_to(g.updated)}
             for g in iv.grounding
         ]
+    if iv.event is not None:
+        out["event"] = iv.event
     return out
 
 
@@ -449,6 +480,7 @@ def _interval_from_dict(ep: Any, i: int, d: Any) -> Interval:
         question=question,
         intervention=intervention,
         grounding=tuple(grounding),
+        event=d.get("event"),
     )
 
 
@@ -566,6 +598,8 @@ def to_cot(annotations: Iterable[EpisodeAnnotation]) -> dict:
                     seg["content"] = first["content"]
                     seg["updated_content"] = first["updated_content"]
                     seg["updated_content_w_instruction"] = first["updated_content_w_instruction"]
+            if iv.event is not None:
+                seg["event"] = iv.event
             segments.append(seg)
         first = a.intervals[0]
         out[str(a.episode)] = {"episode_start_interval": [first.start, first.end], "segments": segments}
@@ -617,6 +651,7 @@ _COT_SEGMENT_FIELDS = {
     "user_intervention_update",
     "user_intervention_update_w_instruction",
     "possible_contents",
+    "event",  # not one of the authors' fields: what opened a reasoning interval
 }
 
 
@@ -745,6 +780,7 @@ def _episode_from_cot(ep: int, entry: Any, vl: bool, num_frames: Any) -> Episode
                 question=question,
                 intervention=intervention,
                 grounding=tuple(grounding),
+                event=seg.get("event"),
             )
         )
     n = length if length is not None else intervals[-1].end

@@ -220,12 +220,17 @@ def _robot_rows(source: FrameSource) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
-def _frame_weights(ann: EpisodeAnnotation, reasoning_weight: float) -> np.ndarray:
-    """Per-frame draw weights of one robot episode: ``reasoning_weight`` inside reasoning intervals."""
+def _frame_weights(
+    ann: EpisodeAnnotation, reasoning_weight: float, failure_weight: float = 1.0
+) -> np.ndarray:
+    """Per-frame draw weights of one robot episode: ``reasoning_weight`` inside reasoning intervals,
+    ``failure_weight`` in the acting intervals after a failure's reasoning (the retry)."""
     w = np.ones(ann.num_frames, np.float64)
     for iv in ann.intervals:
         if iv.is_reasoning:
             w[iv.start : iv.end] = reasoning_weight
+    for iv in ann.after_failure():
+        w[iv.start : iv.end] = failure_weight
     return w
 
 
@@ -330,12 +335,18 @@ class SampleConfig:
     (1: every robot frame alike, as the authors sample). A reasoning interval spans the few frames
     the robot holds still at a reasoning point, so decisions to reason at rare points (a failure,
     about 1.6% of ``hotpot_regrasp``'s frames) get few samples; a weight above 1 gives them more."""
+    failure_frame_weight: float = 1.0
+    """Robot frames of the acting intervals after a failure's reasoning (the retract, re-approach
+    and regrasp, up to the next reasoning interval) are drawn this many times as often. Needs
+    annotations that record each reasoning interval's ``event`` (the simulator's collection and
+    ``onetwovla-annotate`` write it)."""
     seed: int = 0
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
     def __post_init__(self) -> None:
-        if not self.reasoning_frame_weight > 0:
-            raise ValueError(f"SampleConfig.reasoning_frame_weight={self.reasoning_frame_weight} must be > 0")
+        for name in ("reasoning_frame_weight", "failure_frame_weight"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SampleConfig.{name}={getattr(self, name)} must be > 0")
         if self.action_horizon < 1:
             raise ValueError(f"SampleConfig.action_horizon={self.action_horizon} must be >= 1")
         if (
@@ -405,11 +416,21 @@ class TrainingSampler:
                 self._episodes.append((si, ann))
                 (vl_rows if ann.vision_language else robot_rows).append(np.arange(g0, g1))
                 if not ann.vision_language:
-                    robot_w.append(_frame_weights(ann, cfg.reasoning_frame_weight))
+                    robot_w.append(_frame_weights(ann, cfg.reasoning_frame_weight, cfg.failure_frame_weight))
+            if cfg.failure_frame_weight != 1 and src.proprio is not None:
+                robot_anns = [a for a in src.annotations if not a.vision_language]
+                if robot_anns and not any(a.has_events for a in robot_anns):
+                    raise ValueError(
+                        f"source {src.name!r}: failure_frame_weight={cfg.failure_frame_weight} needs "
+                        "annotations that record each reasoning interval's event, and none of its "
+                        f"{len(robot_anns)} episodes does (collected or annotated before events were "
+                        "recorded: collect or annotate it again)"
+                    )
             offset += len(src)
         self._ep_start, self._ep_end, self._ep_key, self._frame = ep_start, ep_end, ep_key, frame
         robot_idx = np.concatenate(robot_rows) if robot_rows else np.zeros(0, np.int64)
-        robot_weights = np.concatenate(robot_w) if robot_w and cfg.reasoning_frame_weight != 1 else None
+        weighted = cfg.reasoning_frame_weight != 1 or cfg.failure_frame_weight != 1
+        robot_weights = np.concatenate(robot_w) if robot_w and weighted else None
         vl_idx = np.concatenate(vl_rows) if vl_rows else np.zeros(0, np.int64)
 
         # replay buffer over all frames ------------------------------------------------------

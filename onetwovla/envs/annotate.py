@@ -116,6 +116,7 @@ def annotate_points(
                     reference=ref if current is not None else None,
                     interaction=tuple(interaction),
                     question=Question(question, ans["utterance"], ans["content"]),
+                    event="question",
                 )
             )
             turns = [*interaction, robot_line(question), human_line(ans["utterance"])]
@@ -139,6 +140,7 @@ def annotate_points(
                 updated=content,
                 reference=ref if current is not None else None,
                 interaction=tuple(turns),
+                event=p["kind"],
                 **kw,
             )
         )

@@ -29,6 +29,7 @@ sample:                                    # onetwovla.data.samples.SampleConfig
   context_scene: false                     # the prefix's R without its scene description (README, "Notes on choices")
   context_plan: true                       # false: the prefix's R without its plan (history, next step, dialogue)
   reasoning_frame_weight: 1.0              # >1: frames of reasoning intervals drawn that many times as often
+  failure_frame_weight: 1.0                # >1: the acting frames after a failure's reasoning (the retry) likewise
 
 train:                                     # onetwovla.train.TrainConfig (CPU-sized; authors: TrainConfig.authors())
   steps: 3000

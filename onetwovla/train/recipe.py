@@ -22,7 +22,7 @@ import json
 import logging
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, replace
+from dataclasses import MISSING, asdict, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -297,6 +297,19 @@ def _sample_config(cfg: Mapping, prefix_mode: str, seed: int) -> SampleConfig:
     return SampleConfig(**s, seed=seed, supervision=SupervisionConfig(**sup))
 
 
+def _sample_settings(sample: Mapping | None) -> dict | None:
+    """The recipe's ``sample`` block without the keys at ``SampleConfig``'s defaults, so a run saved
+    before an option existed compares equal to one that sets it to its default."""
+    if sample is None:
+        return None
+
+    def plain(v):
+        return json.loads(json.dumps(v, default=str))
+
+    defaults = {f.name: plain(f.default) for f in fields(SampleConfig) if f.default is not MISSING}
+    return {k: v for k, v in sample.items() if k not in defaults or plain(v) != defaults[k]}
+
+
 def training_settings(cfg: Mapping) -> dict:
     """What of a resolved recipe decides the model a training run makes: the dataset, the task's
     supervision rules, the method's training keys, model, sampling, tokenizer and the optimiser
@@ -307,7 +320,7 @@ def training_settings(cfg: Mapping) -> dict:
         "task_supervision": task.get("supervision"),
         "method": {k: method.get(k) for k in _METHOD_TRAINING_KEYS},
         "model": cfg.get("model"),
-        "sample": cfg.get("sample"),
+        "sample": _sample_settings(cfg.get("sample")),
         "train": {k: v for k, v in (cfg.get("train") or {}).items() if k not in _TRAIN_BOOKKEEPING},
         **{k: cfg.get(k) for k in ("tokenizer", "vocab_size", "object_names", "val_fraction")},
     }
@@ -389,8 +402,14 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         [train_src] if vl_src is None else [train_src, vl_src], tok, scfg, scratch_dir=scratch / "train"
     )
     # validation: held-out robot episodes (a separate vision-language source has no held-out part)
-    # (every held-out frame alike: the validation loss stays comparable across reasoning_frame_weight)
-    val_cfg = replace(scfg, seed=tcfg.seed + 1, max_objects=sampler.max_objects, reasoning_frame_weight=1.0)
+    # (every held-out frame alike: the validation loss stays comparable across the frame weights)
+    val_cfg = replace(
+        scfg,
+        seed=tcfg.seed + 1,
+        max_objects=sampler.max_objects,
+        reasoning_frame_weight=1.0,
+        failure_frame_weight=1.0,
+    )
     if vl_src is not None:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")

@@ -62,6 +62,8 @@ def test_failure_interval_content_is_a_retry():
     assert plan.failure_note in fail.scene and fail.plan == plan.plan
     assert r[2].updated.history == plan.plan[:1] and r[2].updated.next_step == plan.plan[1]
     assert r[-1].updated.history == plan.plan
+    assert [iv.event for iv in r[:3]] == ["start", "failure", "subtask"]
+    assert ann.after_failure() == (ann.intervals[ann.intervals.index(r[1]) + 1],)
     # acting intervals carry the latest reasoning and the outdated one
     acting = [iv for iv in ann.intervals if not iv.is_reasoning]
     assert acting[1].reasoning == r[1].updated and acting[1].outdated == r[0].updated

@@ -165,6 +165,20 @@ GOOD = dict(episode=5, num_frames=10, instruction="Go.")
             "interval 0, field 'end'",
         ),
         ([], "field 'intervals'"),
+        (
+            [
+                _iv(REASONING, 0, 4, updated=R0, event="slip"),
+                _iv(ACTING, 4, 10, reasoning=R0, reference=(0, 4)),
+            ],
+            "interval 0, field 'event'.*must be one of",
+        ),
+        (
+            [
+                _iv(REASONING, 0, 4, updated=R0, event="start"),
+                _iv(ACTING, 4, 10, reasoning=R0, reference=(0, 4), event="failure"),
+            ],
+            "interval 1, field 'event'.*only reasoning intervals",
+        ),
     ],
 )
 def test_validation_errors(intervals, match):
@@ -205,3 +219,26 @@ def test_jsonl_round_trip_and_error(tmp_path):
     p.write_text(p.read_text() + "{not json\n")
     with pytest.raises(ValueError, match=r"annotations.jsonl:6"):
         read_annotations_jsonl(p)
+
+
+def test_events_round_trip_and_mark_the_retry():
+    r1 = R0.with_(history=("a.",), next_step="b.")
+    ann = EpisodeAnnotation(
+        episode=0,
+        num_frames=20,
+        instruction="Do a, then b.",
+        intervals=(
+            Interval(REASONING, 0, 2, updated=R0, event="start"),
+            Interval(ACTING, 2, 8, reasoning=R0, reference=(0, 2)),
+            Interval(REASONING, 8, 10, reasoning=R0, updated=R0, reference=(0, 2), event="failure"),
+            Interval(ACTING, 10, 15, reasoning=R0, reference=(8, 10)),
+            Interval(REASONING, 15, 17, reasoning=R0, updated=r1, reference=(8, 10), event="subtask"),
+            Interval(ACTING, 17, 20, reasoning=r1, reference=(15, 17)),
+        ),
+    )
+    assert ann.to_dict()["intervals"][2]["event"] == "failure"
+    assert EpisodeAnnotation.from_json(ann.to_json()) == ann
+    assert ann.has_events and ann.after_failure() == (ann.intervals[3],)
+    plain = long_horizon_annotation(0, 60)
+    assert not plain.has_events and plain.after_failure() == ()
+    assert "event" not in json.dumps(plain.to_dict())

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -288,3 +290,36 @@ def test_reasoning_frames_are_drawn_with_their_weight(tok, robot_source, weight)
 def test_reasoning_frame_weight_must_be_positive():
     with pytest.raises(ValueError, match="reasoning_frame_weight"):
         SampleConfig(reasoning_frame_weight=0.0)
+
+
+def _with_failure(ann):
+    """``ann`` with its reasoning intervals' events recorded, the second one a failure."""
+    ivs, n = [], 0
+    for iv in ann.intervals:
+        if iv.is_reasoning:
+            iv = replace(iv, event=("start", "failure")[n] if n < 2 else "subtask")
+            n += 1
+        ivs.append(iv)
+    return replace(ann, intervals=tuple(ivs))
+
+
+@pytest.mark.parametrize("weight", [1.0, 5.0])
+def test_frames_after_a_failure_are_drawn_with_their_weight(tok, weight):
+    anns = [_with_failure(long_horizon_annotation(0, 60)), long_horizon_annotation(1, 48)]
+    retry = {(0, t) for iv in anns[0].after_failure() for t in range(iv.start, iv.end)}
+    assert len(anns[0].after_failure()) == 1 and not anns[1].after_failure()
+    src = FrameSource.from_episodes("robot", [_episode(a.num_frames, a.episode) for a in anns], anns)
+    n_all = sum(a.num_frames for a in anns)
+    expected = weight * len(retry) / (weight * len(retry) + n_all - len(retry))
+    s = TrainingSampler([src], tok, SampleConfig(seed=3, failure_frame_weight=weight))
+    drawn = [s.sample(500) for _ in range(8)]
+    hits = [(int(b[keys.EPISODE][i]), int(b[keys.FRAME][i])) in retry for b in drawn for i in range(500)]
+    share, sd = float(np.mean(hits)), (expected * (1 - expected) / len(hits)) ** 0.5
+    assert abs(share - expected) < 4 * sd, (share, expected)
+
+
+def test_failure_frame_weight_needs_recorded_events(tok, robot_source):
+    with pytest.raises(ValueError, match="source 'robot': failure_frame_weight=3.0 needs"):
+        TrainingSampler([robot_source], tok, SampleConfig(failure_frame_weight=3.0))
+    with pytest.raises(ValueError, match="failure_frame_weight"):
+        SampleConfig(failure_frame_weight=-1.0)

@@ -53,6 +53,11 @@ def test_reasoning_after_each_subtask_and_at_the_failure():
     failure_iv = next(iv for iv in a.reasoning_intervals if iv.start == fail[0])
     assert "misalignment" in failure_iv.updated.scene
     assert failure_iv.updated.next_step.startswith("Retract, reposition")
+    events = {iv.start: iv.event for iv in a.reasoning_intervals}
+    assert events == {0: "start", **{f: "subtask" for f in done}, **{f: "failure" for f in fail}}
+    # the retry runs from the failure's reasoning to the strainer's next reasoning point
+    (retry,) = a.after_failure()
+    assert retry.start == failure_iv.end and retry.end == min(f for f in starts if f > fail[0])
     first = a.intervals[0].updated
     assert first.history == () and first.next_step == "Put the beef into the hotpot strainer."
     assert "plate" in first.scene and "pot" in first.scene
@@ -79,6 +84,7 @@ def test_question_interval_carries_question_and_answer():
     q = [iv for iv in a.intervals if iv.question is not None]
     assert len(q) == 1
     iv = q[0]
+    assert iv.event == "question"
     assert iv.interaction == ("Human: Could you also dip another vegetable for me?",)
     assert iv.question.question.startswith("Sure! Would you like")
     assert iv.question.answer.startswith("I want some ")
@@ -95,6 +101,7 @@ def test_intervention_interval_updates_the_plan():
     d = _demo("Cocktail", {"interruption": True})
     a = annotate(d)
     iv = next(iv for iv in a.intervals if iv.intervention is not None)
+    assert iv.event == "intervention"
     assert iv.intervention.utterance == "I don't want orange vodka, I want lemon-flavored one."
     assert (
         iv.updated.next_step == "Put down the orange-flavored vodka, and retrieve the lemon-flavored vodka."

@@ -381,7 +381,16 @@ def test_reproduction_reuses_only_runs_of_its_own_training_settings(tmp_path):
     # how long and how it logs do not change the model; a time budget sizes the same run
     assert _trained(run, None, settings("train.val_every=50", "train.logger=csv", budget=600.0))
     assert _trained(run, 12000, settings("method.policy.replan_every=2"))  # inference only
-    for other in ("+model.overrides.state_token=true", "train.batch_size=8", "sample.context_scene=true"):
+    # a run saved before a sampling option existed is that option at its default
+    del saved["sample"]["failure_frame_weight"]
+    (run / RECIPE_FILE).write_text(json.dumps(saved))
+    assert _trained(run, 12000, settings("train.steps=12000"))
+    for other in (
+        "+model.overrides.state_token=true",
+        "train.batch_size=8",
+        "sample.context_scene=true",
+        "sample.failure_frame_weight=3",
+    ):
         with pytest.raises(SystemExit, match="a run trained with other settings"):
             _trained(run, 12000, settings(other))
     with pytest.raises(SystemExit, match=r"model.overrides.state_token: None -> True"):
