@@ -48,6 +48,11 @@ MAX_DROT = 0.4  # rad per control step
 WORKSPACE_LOW = np.array([-0.40, -0.50, TABLE_TOP + 0.004])
 WORKSPACE_HIGH = np.array([0.55, 0.50, 0.60])
 HOME_POS = np.array([-0.05, 0.0, 0.30])
+LIFT_HOLD = 3
+"""Frames an object must stay held above its task's lift height before the lift counts
+(:meth:`TabletopEnv.lift_held`). A lift counted at the crossing itself ends the demonstrations
+with the robot stopped just past the height, so a policy that imitates them stops a millimetre
+short about as often as just past it."""
 TEXT_CHARSET = string.ascii_letters + string.digits + string.punctuation + " "
 MAX_TEXT = 512
 
@@ -291,6 +296,8 @@ class TabletopEnv(gym.Env):
         self.frame = 0
         self.success = False
         self._success_steps = 0
+        self._up_since: int | None = None
+        self._up_last = -2
         self.human = None
         self.plan: list[str] = []
         self.done_steps: list[str] = []
@@ -381,6 +388,18 @@ class TabletopEnv(gym.Env):
         """
         self.reasoning_points.append({"frame": self.frame, "kind": kind, "content": content, **extra})
 
+    def lift_held(self, up: bool, frames: int = LIFT_HOLD) -> bool:
+        """Whether ``up`` (an object held above the task's lift height) has held on every frame
+        of the last ``frames``: a task calls it on each frame from ``update_task`` (calling it
+        again on the same frame changes nothing) and counts its lift from then on."""
+        if not up:
+            self._up_since = None
+            return False
+        if self._up_since is None or self._up_last not in (self.frame - 1, self.frame):
+            self._up_since = self.frame
+        self._up_last = self.frame
+        return self.frame - self._up_since >= frames
+
     def complete_step(self, step: str) -> None:
         """Mark plan step ``step`` done and emit a ``subtask_done`` event."""
         self.done_steps.append(step)
@@ -457,6 +476,7 @@ class TabletopEnv(gym.Env):
         self.human_utterance, self.utterance_count = "", 0
         self.robot_speech, self.events, self.event_log = [], [], []
         self.frame, self.success, self._success_steps = 0, False, 0
+        self._up_since, self._up_last = None, -2
         self.plan, self.done_steps, self.reasoning_points = [], [], []
         for key in self.objects:
             self.park(key)

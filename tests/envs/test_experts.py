@@ -230,3 +230,70 @@ def test_cocktail_rest_between_pours_hides_the_stage():
         np.testing.assert_allclose(proprio[0, :3], HOME_POS, atol=0.03)  # within the start's spread
     plain = run_expert(gym.make("onetwovla/Cocktail-v0", render_cameras=False, pours=2), seed=1002)
     assert plain.success and plain.num_frames < d.num_frames
+
+
+def _grasp_target(env):
+    from onetwovla.envs.tasks.grounding import key_of
+
+    env.reset(seed=0)
+    u = env.unwrapped
+    o = u.objects[key_of(u.target)]
+    u.ee_pos = o.grasp_point().copy()
+    u.ee_rot = o.rot.copy()
+    u._sync()
+    for _ in range(3):
+        env.step(np.zeros(7, np.float32))
+    assert u.held is o
+    return u, o
+
+
+def test_a_lift_counts_once_the_object_stays_above_the_lift_height_for_lift_hold_frames():
+    from onetwovla.envs.base import LIFT_HOLD
+    from onetwovla.envs.tasks.grounding import LIFT
+
+    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
+    up, still = np.array([0, 0, 0.03, 0, 0, 0, 0.0], np.float32), np.zeros(7, np.float32)
+    down = np.array([0, 0, -0.03, 0, 0, 0, 0.0], np.float32)
+
+    u, o = _grasp_target(env)
+    while o.pos[2] - o.half[2] <= LIFT:
+        env.step(up)
+    crossed = u.frame
+    while not u.success:
+        assert u.frame - crossed < LIFT_HOLD
+        env.step(still)
+    assert u.frame - crossed == LIFT_HOLD and u.held is o
+
+    # above the height for one frame and back below it: no lift; it counts from the next crossing
+    u, o = _grasp_target(env)
+    while o.pos[2] - o.half[2] <= LIFT:
+        env.step(up)
+    env.step(down)
+    assert o.pos[2] - o.half[2] <= LIFT
+    for _ in range(LIFT_HOLD + 1):
+        env.step(still)
+    assert not u.success
+    env.step(up)
+    crossed = u.frame
+    for _ in range(LIFT_HOLD):
+        assert not u.success
+        env.step(still)
+    assert u.success and u.frame - crossed == LIFT_HOLD
+
+
+@pytest.mark.parametrize("misalign", [0.0, 1.0])
+def test_hotpot_demonstrations_end_with_the_strainer_held_well_above_the_lift_height(misalign):
+    """The expert stops once the lift counts, so the height it holds the strainer at is what a
+    policy learns to stop at: it must clear the lift height by more than a policy's error."""
+    from onetwovla.envs.experts import make_expert
+    from onetwovla.envs.tasks.hotpot import STRAINER_LIFT, STRAINER_Z
+
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, misalign_prob=misalign)
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        expert, u = make_expert(env, seed=seed), env.unwrapped
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, _ = env.step(expert.act(obs))
+        assert u.success, seed
+        assert u.objects["strainer"].pos[2] > STRAINER_Z + STRAINER_LIFT + 0.02, seed

@@ -10,8 +10,8 @@
 Instructions refer to the target by ``name``, ``spatial`` relation, ``attribute`` or ``semantic``
 feature and are unique in the scene; the reasoning is one sentence naming the object and adding
 the information the instruction did not give ("I need to pick up the black mouse, which is to
-the left back of the eggplant, ..."). Success: the target lifted 8 cm; lifting another object ends
-the episode as a failure.
+the left back of the eggplant, ..."). Success: the target held 8 cm up for ``LIFT_HOLD`` frames
+(see ``onetwovla.envs.base``); lifting another object to that height ends the episode as a failure.
 
 The first time the gripper closes in an episode (on an object or on nothing), the task emits a
 ``first_close`` event: the frame, the tool point's distance to the target's grasp point (3-D, and
@@ -195,17 +195,16 @@ class GroundingEnv(TabletopEnv):
             self._record_first_close()
         h = self.held
         if h is None or self.success or self.wrong is not None:
+            self.lift_held(False)
             return
-        if h.pos[2] - h.half[2] > LIFT:
-            if h.entry.name == self.target:
-                self.success = True
-                self.complete_step(self.plan[0])
-                self.mark_reasoning(
-                    "subtask", ReasoningContent(free_text=f"I have picked up the {self.target}.")
-                )
-            else:
-                self.wrong = h.entry.name
-                self.emit("failure", what="wrong_object", object=h.entry.name)
+        up = h.pos[2] - h.half[2] > LIFT
+        if up and h.entry.name != self.target:
+            self.wrong = h.entry.name
+            self.emit("failure", what="wrong_object", object=h.entry.name)
+        elif self.lift_held(up):
+            self.success = True
+            self.complete_step(self.plan[0])
+            self.mark_reasoning("subtask", ReasoningContent(free_text=f"I have picked up the {self.target}."))
 
     def _record_first_close(self) -> None:
         """At the episode's first close (``grasped`` or ``closed_empty`` this step): how far the

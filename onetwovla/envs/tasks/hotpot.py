@@ -2,8 +2,10 @@
 
 Four plates (beef, green bok choy, enoki mushrooms, cabbage) in random order on the left of the
 table and a pot with a strainer on the right. "Dip the beef and the <vegetable>": put each into the
-strainer, wait for them to cook, lift the strainer. Ingredients in the strainer sit under the broth,
-hidden from the base camera, so progress has to be remembered.
+strainer, wait for them to cook, lift the strainer: success once it has stayed held 12 cm up
+(``STRAINER_LIFT``) for ``LIFT_HOLD`` frames, so the expert finishes its lift before it stops and
+the demonstrations end with the strainer 3-4 cm above that height. Ingredients in the strainer
+sit under the broth, hidden from the base camera, so progress has to be remembered.
 
 Switches:
 
@@ -306,8 +308,9 @@ class HotpotEnv(TabletopEnv):
                     self._missed(None)
                 elif near:
                     self._missed(near[0])
-        if self.held is s and s.pos[2] > STRAINER_Z + STRAINER_LIFT:
-            self.lifted = True
+        up = self.held is s and s.pos[2] > STRAINER_Z + STRAINER_LIFT
+        self.lifted = self.lifted or up
+        if self.lift_held(up):
             cooked = all(
                 k in self.in_strainer and self.frame - self.in_strainer[k] >= COOK_STEPS
                 for k in self.required
