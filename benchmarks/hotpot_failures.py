@@ -19,7 +19,9 @@ ingredient went into the strainer after the miss), false finishes, and where the
 at each miss relative to the grasp point (the strainer handle's or the ingredient's): the median
 horizontal distance and height (the gripper captures within 2.2 cm both ways); and every close on
 nothing beside an ingredient, retries included, measured from the ingredient and from its plate's
-centre (a retry that returns to the plate rather than to an ingredient that slid off its centre).
+centre (a retry that returns to the plate rather than to an ingredient that slid off its centre);
+and, in the episodes that held the strainer and never lifted it, the highest point the held
+strainer reached, from the lift height (a policy that stops just short of it).
 
     MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
         [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1]
@@ -72,6 +74,8 @@ class TaskLog(gym.Wrapper):
     """Per seed, every close on nothing within 7 cm (horizontally) of an ingredient still on its
     plate, retries included: the gripper's horizontal distance (cm) from that ingredient's grasp
     point and from its plate's centre."""
+    peak_lift: dict[int, float] = {}
+    """Per seed, the highest the strainer rose while held, from the lift height (mm; below < 0)."""
 
     def reset(self, **kwargs):
         out = super().reset(**kwargs)
@@ -82,6 +86,8 @@ class TaskLog(gym.Wrapper):
         self._closes = TaskLog.empty_closes.setdefault(key, [])
         for log in (self._rows, self._offsets, self._closes):
             log.clear()
+        TaskLog.peak_lift.pop(key, None)
+        self._key = key
         self._t, self._last = 0, None
         return out
 
@@ -103,6 +109,11 @@ class TaskLog(gym.Wrapper):
             self._offsets.append(
                 ("handle" if food is None else "ingredient", float(np.hypot(*d[:2])), float(d[2]))
             )
+        if row[1] == "strainer":
+            from onetwovla.envs.tasks.hotpot import STRAINER_LIFT, STRAINER_Z
+
+            z = 1000.0 * float(u.objects["strainer"].pos[2] - STRAINER_Z - STRAINER_LIFT)
+            TaskLog.peak_lift[self._key] = max(z, TaskLog.peak_lift.get(self._key, -np.inf))
         if any(ev.get("type") == "closed_empty" for ev in out[-1].get("events", ())):
             self._log_empty_close(u)
         if row != self._last:
@@ -183,13 +194,22 @@ def run_one(run: str, method: str, args) -> dict:
     )
     out = {s: 0 for s in STAGES}
     out.update(
-        episodes=0, successes=0, misses=0, recovered=0, false_finishes=0, per_seed=[], offsets=[], closes=[]
+        episodes=0,
+        successes=0,
+        misses=0,
+        recovered=0,
+        false_finishes=0,
+        per_seed=[],
+        offsets=[],
+        closes=[],
+        short_lifts=[],
     )
     for torch_seed in args.torch_seeds:
         torch.manual_seed(torch_seed)
         TaskLog.logs.clear()
         TaskLog.miss_offsets.clear()
         TaskLog.empty_closes.clear()
+        TaskLog.peak_lift.clear()
         _, results = evaluate(policy, layout, cfg, wrappers=[TaskLog])
         out["episodes"] += len(results)
         out["per_seed"].append(sum(r.success for r in results))
@@ -201,6 +221,8 @@ def run_one(run: str, method: str, args) -> dict:
             out["false_finishes"] += r.claimed_finished and not r.success
             if stage is not None:
                 out[stage] += 1
+            if stage in STAGES[:2]:
+                out["short_lifts"].append(TaskLog.peak_lift[r.seed])
             out["offsets"] += TaskLog.miss_offsets.get(r.seed, [])
             out["closes"] += TaskLog.empty_closes.get(r.seed, [])
     return out
@@ -229,7 +251,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(1)
     rep = Report("hotpot_failures", args.out_dir)
     rep.add(*header_lines("Hotpot: the stage each failed episode failed at"))
-    rows, offset_rows, close_rows = [], [], []
+    rows, offset_rows, close_rows, lift_rows = [], [], [], []
     for spec in args.runs:
         label, _, rest = spec.partition("=")
         run, _, method = rest.partition(":")
@@ -254,6 +276,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         plate = [c[1] for c in s["closes"]]
         closer = sum(p < f for f, p in s["closes"])
         close_rows.append([label, len(food), med(food), med(plate), closer])
+        short = s["short_lifts"]
+        lift_rows.append(
+            [label, len(short), med(short), f"{min(short):.1f} to {max(short):.1f}" if short else "-"]
+        )
     rep.table(
         ["run", "success (per torch seed)", *STAGES, "ingredient misses recovered", "false finishes"], rows
     )
@@ -268,6 +294,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         ["run", "empty closes", "from the ingredient", "from its plate's centre", "nearer the plate"],
         close_rows,
     )
+    rep.add(
+        "The episodes that held the strainer and never lifted it (the first two stages): the highest "
+        "point the held strainer reached, from the lift height (mm; below is negative):"
+    )
+    rep.table(["run", "episodes", "median", "range"], lift_rows)
     rep.write()
 
 
