@@ -297,7 +297,6 @@ class TabletopEnv(gym.Env):
         self.success = False
         self._success_steps = 0
         self._up_since: int | None = None
-        self._up_last = -2
         self.human = None
         self.plan: list[str] = []
         self.done_steps: list[str] = []
@@ -390,14 +389,13 @@ class TabletopEnv(gym.Env):
 
     def lift_held(self, up: bool, frames: int = LIFT_HOLD) -> bool:
         """Whether ``up`` (an object held above the task's lift height) has held on every frame
-        of the last ``frames``: a task calls it on each frame from ``update_task`` (calling it
-        again on the same frame changes nothing) and counts its lift from then on."""
+        of the last ``frames``. A task calls it on every frame from ``update_task``, ``False``
+        included, and counts its lift once it returns True."""
         if not up:
             self._up_since = None
             return False
-        if self._up_since is None or self._up_last not in (self.frame - 1, self.frame):
+        if self._up_since is None:
             self._up_since = self.frame
-        self._up_last = self.frame
         return self.frame - self._up_since >= frames
 
     def complete_step(self, step: str) -> None:
@@ -476,7 +474,7 @@ class TabletopEnv(gym.Env):
         self.human_utterance, self.utterance_count = "", 0
         self.robot_speech, self.events, self.event_log = [], [], []
         self.frame, self.success, self._success_steps = 0, False, 0
-        self._up_since, self._up_last = None, -2
+        self._up_since = None
         self.plan, self.done_steps, self.reasoning_points = [], [], []
         for key in self.objects:
             self.park(key)

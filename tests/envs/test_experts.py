@@ -176,22 +176,26 @@ def test_simulated_human_waits_for_a_question():
     )
 
 
-def test_grounding_wrong_object_ends_the_episode_unsuccessfully():
-    import numpy as np
-
+def _grasp(env, wrong: bool = False):
+    """GroundingSingle reset at seed 0 with the gripper closed on the target (or another object)."""
     from onetwovla.envs.tasks.grounding import key_of
 
-    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
     env.reset(seed=0)
     u = env.unwrapped
-    wrong = next(n for n in u.scene_names if n != u.target)
-    o = u.objects[key_of(wrong)]
+    name = next(n for n in u.scene_names if n != u.target) if wrong else u.target
+    o = u.objects[key_of(name)]
     u.ee_pos = o.grasp_point().copy()
     u.ee_rot = o.rot.copy()
     u._sync()
     for _ in range(3):
-        _, _, terminated, _, info = env.step(np.zeros(7, np.float32))
+        env.step(np.zeros(7, np.float32))
     assert u.held is o
+    return u, o
+
+
+def test_grounding_wrong_object_ends_the_episode_unsuccessfully():
+    env = gym.make("onetwovla/GroundingSingle-v0", render_cameras=False)
+    u, o = _grasp(env, wrong=True)
     for _ in range(6):
         _, _, terminated, _, info = env.step(np.array([0, 0, 0.03, 0, 0, 0, 0.0], np.float32))
         if terminated:
@@ -232,21 +236,6 @@ def test_cocktail_rest_between_pours_hides_the_stage():
     assert plain.success and plain.num_frames < d.num_frames
 
 
-def _grasp_target(env):
-    from onetwovla.envs.tasks.grounding import key_of
-
-    env.reset(seed=0)
-    u = env.unwrapped
-    o = u.objects[key_of(u.target)]
-    u.ee_pos = o.grasp_point().copy()
-    u.ee_rot = o.rot.copy()
-    u._sync()
-    for _ in range(3):
-        env.step(np.zeros(7, np.float32))
-    assert u.held is o
-    return u, o
-
-
 def test_a_lift_counts_once_the_object_stays_above_the_lift_height_for_lift_hold_frames():
     from onetwovla.envs.base import LIFT_HOLD
     from onetwovla.envs.tasks.grounding import LIFT
@@ -255,7 +244,7 @@ def test_a_lift_counts_once_the_object_stays_above_the_lift_height_for_lift_hold
     up, still = np.array([0, 0, 0.03, 0, 0, 0, 0.0], np.float32), np.zeros(7, np.float32)
     down = np.array([0, 0, -0.03, 0, 0, 0, 0.0], np.float32)
 
-    u, o = _grasp_target(env)
+    u, o = _grasp(env)
     while o.pos[2] - o.half[2] <= LIFT:
         env.step(up)
     crossed = u.frame
@@ -265,7 +254,7 @@ def test_a_lift_counts_once_the_object_stays_above_the_lift_height_for_lift_hold
     assert u.frame - crossed == LIFT_HOLD and u.held is o
 
     # above the height for one frame and back below it: no lift; it counts from the next crossing
-    u, o = _grasp_target(env)
+    u, o = _grasp(env)
     while o.pos[2] - o.half[2] <= LIFT:
         env.step(up)
     env.step(down)
