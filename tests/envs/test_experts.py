@@ -39,6 +39,47 @@ def test_hotpot_misaligned_strainer_is_recovered():
         assert len(grasps) == 1 and grasps[0]["frame"] > fail["frame"]  # regrasped after the miss
 
 
+def test_hotpot_repeated_misalignment_is_a_second_failure_and_is_recovered():
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, misalign_prob=1.0, misalign_repeat_prob=1.0)
+    for s in range(3):
+        d = run_expert(env, seed=s)
+        types = _types(d)
+        assert d.success, s
+        assert types.count("strainer_drifted") == 2 and types.count("failure") == 2
+        fails = [e["frame"] for e in d.events if e["type"] == "failure"]
+        drifts = [e["frame"] for e in d.events if e["type"] == "strainer_drifted"]
+        assert drifts[0] < fails[0] < drifts[1] < fails[1]  # the second drift waits for the next approach
+        # each miss opens its own reasoning interval, with the failure's reasoning
+        points = [p for p in d.points if p["kind"] == "failure"]
+        assert [p["frame"] for p in points] == fails
+        assert all("fail to grasp" in p["content"].scene for p in points)
+        grasps = [e for e in d.events if e["type"] == "grasped" and e["object"] == "strainer"]
+        assert len(grasps) == 1 and grasps[0]["frame"] > fails[1]
+
+
+def test_hotpot_misalign_repeat_off_changes_nothing():
+    kw = dict(render_cameras=False, misalign_prob=1.0)
+    a = run_expert(gym.make("onetwovla/Hotpot-v0", **kw), seed=2)
+    b = run_expert(gym.make("onetwovla/Hotpot-v0", misalign_repeat_prob=0.0, **kw), seed=2)
+    assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
+
+
+def test_hotpot_a_second_empty_close_at_the_handle_is_a_second_failure():
+    """Closing on nothing beside the handle twice in a row, with no grasp between, is two failures
+    with a reasoning point each (before, a failure counted only once until the next grasp)."""
+    env = gym.make("onetwovla/Hotpot-v0", render_cameras=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    u.ee_pos = u.objects["strainer"].grasp_point() + np.array([0.0, 0.03, 0.0])
+    u._sync()
+    for _ in range(2):
+        for width in (0.08,) * 4 + (0.0,) * 4:  # open, then close on nothing
+            env.step(np.array([0, 0, 0, 0, 0, 0, width], np.float32))
+    fails = [e for e in u.event_log if e["type"] == "failure"]
+    assert [e["what"] for e in fails] == ["strainer_grasp_missed"] * 2 and u.held is None
+    assert [p["frame"] for p in u.reasoning_points if p["kind"] == "failure"] == [e["frame"] for e in fails]
+
+
 def test_hotpot_missed_food_grasps_are_regrasped_where_the_food_now_lies():
     env = gym.make("onetwovla/Hotpot-v0", render_cameras=False, food_miss_prob=1.0)
     for s in range(3):

@@ -12,10 +12,15 @@ Switches:
 * ``misalign_prob``: chance per episode that the first strainer grasp is misaligned (the strainer
   drifts in the broth as the gripper comes down); the gripper closes on nothing, a ``failure``
   event fires, and the task expects a retract, reposition, regrasp;
+* ``misalign_repeat_prob``: in a misaligned episode, the chance that the strainer drifts once more
+  as the gripper comes down again, so the regrasp misses too and a second retry follows (0 by
+  default). It shows a policy the state after a second miss, where the reasoning it learned after
+  the first one would otherwise be followed only by the lift;
 * ``food_miss_prob``: chance per ingredient that its first grasp misses (it slides 3.5 cm across
   its plate as the gripper comes down, about the size of a policy's missed grasp); the same
   ``failure`` event and a regrasp. A closed gripper that comes up empty next to an ingredient or
-  the strainer handle is a failure whether injected or not;
+  the strainer handle is a failure whether injected or not, and each such close is one: a second
+  miss in a row is a second failure, with its own reasoning point;
 * ``interaction``: the instruction is "Dip the beef for me."; while the beef cooks the human asks
   "Could you also dip another vegetable for me?", answers which one after the robot asks;
 * ``food_offset``: how far (m, per axis, uniform) an ingredient may sit from its plate's centre,
@@ -89,6 +94,7 @@ class HotpotEnv(TabletopEnv):
     def __init__(
         self,
         misalign_prob: float = 0.0,
+        misalign_repeat_prob: float = 0.0,
         interaction: bool = False,
         vegetable: str | None = None,
         food_miss_prob: float = 0.0,
@@ -101,7 +107,11 @@ class HotpotEnv(TabletopEnv):
             raise ValueError(f"Hotpot: retry_step must be one of {RETRY_STEPS}, got {retry_step!r}")
         if vegetable is not None and vegetable not in VEGETABLES:
             raise ValueError(f"Hotpot: vegetable {vegetable!r} not in {VEGETABLES}")
-        for name, v in (("misalign_prob", misalign_prob), ("food_miss_prob", food_miss_prob)):
+        for name, v in (
+            ("misalign_prob", misalign_prob),
+            ("misalign_repeat_prob", misalign_repeat_prob),
+            ("food_miss_prob", food_miss_prob),
+        ):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"Hotpot: {name} must lie in [0, 1], got {v}")
         for name, v, hi in (
@@ -114,6 +124,7 @@ class HotpotEnv(TabletopEnv):
         self.retry_step = retry_step
         self.strainer_offset = float(strainer_offset)
         self.misalign_prob = float(misalign_prob)
+        self.misalign_repeat_prob = float(misalign_repeat_prob)
         self.food_miss_prob = float(food_miss_prob)
         self.interaction = bool(interaction)
         self.fixed_vegetable = vegetable
@@ -194,7 +205,12 @@ class HotpotEnv(TabletopEnv):
         veg = self.fixed_vegetable or VEGETABLES[int(rng.integers(3))]
         self.vegetable = veg
         self.in_strainer: dict[str, int] = {}  # ingredient -> frame it went in
-        self.misalign_pending = bool(rng.random() < self.misalign_prob)
+        # drifts still to come, one per approach of the handle (no second draw when off: the
+        # default episodes stay as they were)
+        self.misalign_pending = int(rng.random() < self.misalign_prob)
+        if self.misalign_pending and self.misalign_repeat_prob > 0:
+            self.misalign_pending += int(rng.random() < self.misalign_repeat_prob)
+        self.near_handle = False
         self.failure_active = False
         self.failures = 0
         self.lifted = False
@@ -272,9 +288,12 @@ class HotpotEnv(TabletopEnv):
     def update_task(self) -> None:
         s = self.objects["strainer"]
         handle = s.grasp_point()
-        # injected failure: the strainer drifts as the gripper comes down on its handle
-        if self.misalign_pending and self.held is None and np.linalg.norm(self.ee_pos - handle) < 0.05:
-            self.misalign_pending = False
+        # injected failure: the strainer drifts as the gripper comes down on its handle (on entering
+        # 5 cm of it, so a second drift waits for the next approach)
+        near = self.held is None and np.linalg.norm(self.ee_pos - handle) < 0.05
+        entered, self.near_handle = near and not self.near_handle, near
+        if self.misalign_pending and entered:
+            self.misalign_pending -= 1
             shift = np.array([0.0, 0.035 * (1 if self.np_random.random() < 0.5 else -1), 0.0])
             if shift[1] * (s.pos[1] - self.objects["pot"].pos[1]) > 0:  # drift towards the pot's centre
                 shift = -shift
@@ -296,7 +315,7 @@ class HotpotEnv(TabletopEnv):
                 o.pos = o.pos + np.r_[d * FOOD_SLIDE, 0.0]
                 self.emit("food_slid", what=key, shift=(d * FOOD_SLIDE).round(4).tolist())
         for ev in self.events:
-            if ev["type"] == "closed_empty" and self.held is None and not self.failure_active:
+            if ev["type"] == "closed_empty" and self.held is None:
                 near = [
                     k
                     for k in self.required
