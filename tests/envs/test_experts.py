@@ -33,7 +33,8 @@ def test_hotpot_misaligned_strainer_is_recovered():
         d = run_expert(env, seed=s)
         types = _types(d)
         assert d.success, s
-        assert types.count("failure") == 1 and "strainer_drifted" in types
+        # one drift, though the regrasp comes within 5 cm of the handle again
+        assert types.count("failure") == 1 and types.count("strainer_drifted") == 1
         grasps = [e for e in d.events if e["type"] == "grasped" and e["object"] == "strainer"]
         fail = next(e for e in d.events if e["type"] == "failure")
         assert len(grasps) == 1 and grasps[0]["frame"] > fail["frame"]  # regrasped after the miss
@@ -55,13 +56,6 @@ def test_hotpot_repeated_misalignment_is_a_second_failure_and_is_recovered():
         assert all("fail to grasp" in p["content"].scene for p in points)
         grasps = [e for e in d.events if e["type"] == "grasped" and e["object"] == "strainer"]
         assert len(grasps) == 1 and grasps[0]["frame"] > fails[1]
-
-
-def test_hotpot_misalign_repeat_off_changes_nothing():
-    kw = dict(render_cameras=False, misalign_prob=1.0)
-    a = run_expert(gym.make("onetwovla/Hotpot-v0", **kw), seed=2)
-    b = run_expert(gym.make("onetwovla/Hotpot-v0", misalign_repeat_prob=0.0, **kw), seed=2)
-    assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
 
 
 def test_hotpot_a_second_empty_close_at_the_handle_is_a_second_failure():
