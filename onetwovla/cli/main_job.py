@@ -96,7 +96,11 @@ def _main(cfg: DictConfig) -> None:
         recipe["task"] = OmegaConf.to_container(task, resolve=True)  # the job's task, overrides included
         copies = len(cfg.methods) if cfg.parallel else 1  # as many as will evaluate side by side
         timings["eval_step_s"] = eval_step_seconds(
-            recipe, root / "probe", num_envs=int(cfg.eval.num_envs), copies=copies
+            recipe,
+            root / "probe",
+            steps=int(cfg.probe_steps),
+            num_envs=int(cfg.eval.num_envs),
+            copies=copies,
         )
         max_steps = int(gym.spec(env_id(task.name)).max_episode_steps)
         rounds = 1 if cfg.parallel else len(cfg.methods)

@@ -8,7 +8,9 @@ alone ran 0.30-0.45 ms per step on one 2-core VM and 1.2-2.1 ms on another, whos
 So the measure is the evaluator itself: :func:`eval_step_seconds` trains the flat baseline for one
 step on the job's dataset (an untrained flat model costs what a trained one does: it acts at every
 query, and its calls are the same matmuls) and runs the evaluator on ``num_envs`` envs for
-``steps`` steps each. The main job evaluates its methods side by side, and on a 2-core VM two
+``steps`` steps each. The time includes the envs' start-up, spread over the steps: at 64 steps per
+env two probes side by side read 7.8-13.0 ms per step in seven readings on one 2-core VM, at 256 steps
+7.0-8.1 ms in four (the default). The main job evaluates its methods side by side, and on a 2-core VM two
 processes slow each other down (the same probe read 3.2-3.7 ms per step alone and 6.1-7.4 ms beside
 a training run), so ``copies=2`` runs two probes at once, each in its own process, and returns
 the slower one's step.
@@ -41,7 +43,7 @@ PROBE_TRAIN = {
 
 
 def eval_step_seconds(
-    recipe: Mapping, work_dir: str | Path, steps: int = 64, num_envs: int = 4, copies: int = 1
+    recipe: Mapping, work_dir: str | Path, steps: int = 256, num_envs: int = 4, copies: int = 1
 ) -> float:
     """Wall seconds per env step of the evaluator here, for the flat baseline of ``recipe``.
 

@@ -20,6 +20,8 @@ eval_reserve: 4.5                          # after collection, less an evaluatio
                                            # its step limit, each step this many times the flat baseline's
                                            # evaluation step, measured here by two probes side by side
                                            # (onetwovla.eval.probe; the evaluations cost 1.2-4.3x it)
+probe_steps: 256                           # env steps per probe env: 64 read 7.8-13.0 ms on one VM, 256 read
+                                           # 7.0-8.1 ms (its start-up spread over more steps; ~5 s longer)
 train_steps: null                          # a fixed step count instead (the same models on any machine)
 # train.steps is a ceiling only: the wall-time budget decides (20000 bound flat on a fast 2-core VM)
 train_overrides: [train.batch_size=16, train.val_every=250, train.checkpoint_every=250, train.steps=100000]

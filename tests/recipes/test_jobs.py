@@ -86,6 +86,7 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
             "collect.workers=1",
             "train_minutes=0.05",
             "job_minutes=0.01",
+            "probe_steps=16",
             f"train_overrides={TINY_TRAIN}",
             "eval.episodes=1",
             "eval.videos=0",
