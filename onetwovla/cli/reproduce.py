@@ -36,6 +36,7 @@ LONG_HORIZON = ("hotpot", "cocktail", "tomato_egg")
 TARGETS = {
     "long_horizon_avg": ">= 85%, and >= 25 points above flat",
     "recovery": ">= 80% of injected errors recovered",
+    "recovery_streaks": "(the same per streak: a miss and its retries' misses count one)",
     "interaction": ">= 95% of interactions handled",
     "interaction_followed": "(no target: the request carried out, success or not)",
     "grounding_single": ">= 85%, flat <= 20%",
@@ -102,12 +103,15 @@ def capability_rows(summaries: dict[str, dict[str, dict]]) -> dict[str, dict[str
         lh = [per[t]["success_rate"] for t in LONG_HORIZON if t in per]
         err = sum(per[t]["errors_injected"] for t in per)
         rec = sum(per[t]["errors_recovered"] for t in per)
+        streaks = sum(per[t].get("error_streaks", 0) for t in per)
+        s_rec = sum(per[t].get("streaks_recovered", 0) for t in per)
         inter = sum(per[t]["interactions"] for t in per)
         handled = sum(per[t]["interactions_handled"] for t in per)
         followed = sum(per[t].get("interactions_followed", 0) for t in per)
         rows[m] = {
             "long_horizon_avg": sum(lh) / len(lh) if lh else None,
             "recovery": rec / err if err else None,
+            "recovery_streaks": s_rec / streaks if streaks else None,
             "interaction": handled / inter if inter else None,
             "interaction_followed": followed / inter if inter else None,
             "grounding_single": per["grounding_single"]["success_rate"]

@@ -8,6 +8,9 @@
 ``ev.subtasks``            ``subtask_done`` events
 ``ev.failures``            errors that happened (``failure`` events, injected or not)
 ``ev.recovered``           failures followed by a completed subtask (the failed step was redone)
+``ev.error_streaks``       runs of failures with no completed subtask between them (a miss and
+                           its misses on the retries: one streak; the paper's injected error)
+``ev.streaks_recovered``   streaks that ended in a completed subtask
 ``ev.interactions``        human requests / interruptions (``human_said`` not of kind ``answer``)
 ``ev.requests_followed``   human requests the robot carried out (``request_done`` events)
 ``ev.questions``           times the robot spoke (``robot_said``)
@@ -66,6 +69,8 @@ COUNTERS = (
     "ev.subtasks",
     "ev.failures",
     "ev.recovered",
+    "ev.error_streaks",
+    "ev.streaks_recovered",
     "ev.interactions",
     "ev.requests_followed",
     "ev.questions",
@@ -118,10 +123,12 @@ class EpisodeEvents(gym.Wrapper):
             kind = ev.get("type")
             if kind == "failure":
                 self.c["ev.failures"] += 1
+                self.c["ev.error_streaks"] += int(self.pending_failures == 0)
                 self.pending_failures += 1
             elif kind == "subtask_done":
                 self.c["ev.subtasks"] += 1
                 self.c["ev.recovered"] += self.pending_failures
+                self.c["ev.streaks_recovered"] += int(self.pending_failures > 0)
                 self.pending_failures = 0
             elif kind == "human_said":
                 key = "ev.answers" if ev.get("kind") == "answer" else "ev.interactions"
@@ -157,7 +164,14 @@ class EpisodeResult:
     steps: int
     subtasks: int = 0
     failures: int = 0
+    """Errors: every ``failure`` event (each close on nothing counts, retries included)."""
     recovered: int = 0
+    """Failures followed by a completed subtask."""
+    error_streaks: int = 0
+    """Runs of failures with no completed subtask between them: an injected miss and the misses of
+    its retries count one (the paper's recovery counts one per injected error)."""
+    streaks_recovered: int = 0
+    """Streaks that ended in a completed subtask (the failed step was redone)."""
     interactions: int = 0
     interactions_handled: int = 0
     """Interactions of an episode that succeeded (the paper's count)."""

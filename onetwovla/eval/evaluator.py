@@ -277,6 +277,8 @@ def _result(cfg: EvalConfig, nxt, j: int, t: int, steps: int, held: int, still: 
         subtasks=int(g("ev.subtasks")),
         failures=int(g("ev.failures")),
         recovered=int(g("ev.recovered")),
+        error_streaks=int(g("ev.error_streaks")),
+        streaks_recovered=int(g("ev.streaks_recovered")),
         interactions=interactions,
         interactions_handled=interactions if success else 0,
         interactions_followed=min(interactions, int(g("ev.requests_followed"))),

@@ -31,6 +31,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         raise ValueError("no episodes to summarize")
     succ = [r for r in results if r.success]
     failures = sum(r.failures for r in results)
+    streaks = sum(r.error_streaks for r in results)
     inter = sum(r.interactions for r in results)
     total_time = sum(r.completion_time_s for r in results)
     out = {
@@ -42,6 +43,11 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         "errors_recovered": sum(min(r.recovered, r.failures) for r in results),
         "recovery_rate": (sum(min(r.recovered, r.failures) for r in results) / failures)
         if failures
+        else None,
+        "error_streaks": streaks,
+        "streaks_recovered": sum(min(r.streaks_recovered, r.error_streaks) for r in results),
+        "streak_recovery_rate": (sum(min(r.streaks_recovered, r.error_streaks) for r in results) / streaks)
+        if streaks
         else None,
         "interactions": inter,
         "interactions_handled": sum(r.interactions_handled for r in results),
@@ -147,6 +153,8 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             if s is None:
                 continue
             rec = f"{s['errors_recovered']}/{s['errors_injected']}" if s["errors_injected"] else "-"
+            if s["errors_injected"] and s.get("error_streaks"):
+                rec += f" ({s['streaks_recovered']}/{s['error_streaks']} streaks)"
             inter = "-"
             if s["interactions"]:
                 inter = f"{s['interactions_handled']}/{s['interactions']}"

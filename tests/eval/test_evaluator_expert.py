@@ -53,6 +53,9 @@ def test_evaluator_matches_expert_success(task, kwargs, tmp_path):
         assert all((r.interactions, r.questions, r.answers) == (1, 1, 1) for r in results if r.success)
     elif task == "Hotpot":
         assert summary["errors_injected"] >= 4 and summary["recovery_rate"] >= 0.75
+        # the streak counters travel through the collector too: each miss opens one at most
+        assert 1 <= summary["error_streaks"] <= summary["errors_injected"]
+        assert summary["streaks_recovered"] <= summary["error_streaks"]
         assert all(r.subtasks >= 3 for r in results if r.success)
     assert results[0].video and (tmp_path / "videos").is_dir()
     # the policy reads no camera, so only the recorded episode is rendered: its frames have content

@@ -35,6 +35,7 @@ class Scripted(gym.Env):
 def test_episode_events_counts_failures_recoveries_and_interactions():
     script = [
         [{"type": "failure"}],
+        [{"type": "failure"}],  # the retry missed too: one more error, the same streak
         [{"type": "human_said", "kind": "request"}],
         [{"type": "robot_said"}],
         [{"type": "human_said", "kind": "answer"}],
@@ -50,8 +51,10 @@ def test_episode_events_counts_failures_recoveries_and_interactions():
     assert c == {
         "ev.success": 1,
         "ev.subtasks": 1,
-        "ev.failures": 2,
-        "ev.recovered": 1,
+        "ev.failures": 3,
+        "ev.recovered": 2,
+        "ev.error_streaks": 2,
+        "ev.streaks_recovered": 1,
         "ev.interactions": 1,
         "ev.requests_followed": 1,
         "ev.questions": 1,
@@ -77,6 +80,8 @@ def test_summary_metrics_and_table(tmp_path):
             True,
             failures=1,
             recovered=1,
+            error_streaks=1,
+            streaks_recovered=1,
             interactions=1,
             interactions_handled=1,
             num_reasoning=4,
@@ -91,8 +96,9 @@ def test_summary_metrics_and_table(tmp_path):
         ),
         _r(
             False,
-            failures=1,
+            failures=3,
             recovered=0,
+            error_streaks=1,
             interactions=1,
             interactions_followed=1,
             num_reasoning=2,
@@ -111,7 +117,8 @@ def test_summary_metrics_and_table(tmp_path):
     ]
     s = summarize(rs)
     assert s["success_rate"] == pytest.approx(2 / 3)
-    assert (s["errors_recovered"], s["errors_injected"], s["recovery_rate"]) == (1, 2, 0.5)
+    assert (s["errors_recovered"], s["errors_injected"], s["recovery_rate"]) == (1, 4, 0.25)
+    assert (s["streaks_recovered"], s["error_streaks"], s["streak_recovery_rate"]) == (1, 2, 0.5)
     assert (s["interactions_handled"], s["interactions"], s["interactions_followed"]) == (1, 2, 1)
     assert s["reasoning_calls_per_episode"] == 2.0
     assert s["reasoning_time_share"] == pytest.approx(3.0 / 26.0)
@@ -135,7 +142,7 @@ def test_summary_metrics_and_table(tmp_path):
     }
     table = markdown_table({"onetwovla": {"T": s}, "flat": {"T": summarize(rs[:1])}})
     assert (
-        "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/2 | 1/2 (1 followed) | 2.0 | 12% | 8.0 "
+        "| T | onetwovla | 2/3 (67%; 95% CI 21-94%) | 1/4 (1/2 streaks) | 1/2 (1 followed) | 2.0 | 12% | 8.0 "
         "| name 100%, spatial 0%; first close nearest the target 1/3 (median 3.7 cm from it) |" in table
     )
     assert first_close_text(s, detail=True) == (

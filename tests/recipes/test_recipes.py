@@ -220,11 +220,13 @@ def test_reproduce_recipe_and_capability_rows():
     # a fixed step count by default (the same models on any machine), not a wall-time budget
     assert cfg["train_minutes"] is None and cfg["train_steps"] == 12000
 
-    def s(rate, err=0, rec=0, inter=0, handled=0, followed=0):
+    def s(rate, err=0, rec=0, inter=0, handled=0, followed=0, streaks=0, s_rec=0):
         return {
             "success_rate": rate,
             "errors_injected": err,
             "errors_recovered": rec,
+            "error_streaks": streaks,
+            "streaks_recovered": s_rec,
             "interactions": inter,
             "interactions_handled": handled,
             "interactions_followed": followed,
@@ -235,19 +237,21 @@ def test_reproduce_recipe_and_capability_rows():
             "onetwovla": {
                 "hotpot": s(1.0),
                 "cocktail": s(0.5, inter=4, handled=3, followed=4),
-                "hotpot_recovery": s(0.5, err=4, rec=2),
+                "hotpot_recovery": s(0.5, err=4, rec=2, streaks=2, s_rec=2),
+                "hotpot_regrasp": s(0.5, err=2, rec=0, streaks=2, s_rec=0),
                 "grounding_single": s(0.9),
             }
         }
     )
     assert rows["onetwovla"] == {
         "long_horizon_avg": 0.75,
-        "recovery": 0.5,
+        "recovery": 2 / 6,
+        "recovery_streaks": 0.5,  # per streak: the recovery task's two misses of one streak count one
         "interaction": 0.75,
         "interaction_followed": 1.0,
         "grounding_single": 0.9,
     }
-    assert "| onetwovla | 75% | 50% | 75% | 100% | 90% |" in capability_table(rows)
+    assert "| onetwovla | 75% | 33% | 50% | 75% | 100% | 90% |" in capability_table(rows)
 
 
 def test_task_supervision_overrides_reach_the_sampler():
