@@ -31,7 +31,9 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         raise ValueError("no episodes to summarize")
     succ = [r for r in results if r.success]
     failures = sum(r.failures for r in results)
+    recovered = sum(min(r.recovered, r.failures) for r in results)
     streaks = sum(r.error_streaks for r in results)
+    streaks_recovered = sum(min(r.streaks_recovered, r.error_streaks) for r in results)
     inter = sum(r.interactions for r in results)
     total_time = sum(r.completion_time_s for r in results)
     out = {
@@ -40,15 +42,11 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
         "success_ci95": list(wilson_interval(len(succ), n)),
         "successes": len(succ),
         "errors_injected": failures,
-        "errors_recovered": sum(min(r.recovered, r.failures) for r in results),
-        "recovery_rate": (sum(min(r.recovered, r.failures) for r in results) / failures)
-        if failures
-        else None,
+        "errors_recovered": recovered,
+        "recovery_rate": recovered / failures if failures else None,
         "error_streaks": streaks,
-        "streaks_recovered": sum(min(r.streaks_recovered, r.error_streaks) for r in results),
-        "streak_recovery_rate": (sum(min(r.streaks_recovered, r.error_streaks) for r in results) / streaks)
-        if streaks
-        else None,
+        "streaks_recovered": streaks_recovered,
+        "streak_recovery_rate": streaks_recovered / streaks if streaks else None,
         "interactions": inter,
         "interactions_handled": sum(r.interactions_handled for r in results),
         "interaction_rate": (sum(r.interactions_handled for r in results) / inter) if inter else None,
@@ -153,7 +151,7 @@ def markdown_table(summaries: Mapping[str, Mapping[str, dict]]) -> str:
             if s is None:
                 continue
             rec = f"{s['errors_recovered']}/{s['errors_injected']}" if s["errors_injected"] else "-"
-            if s["errors_injected"] and s.get("error_streaks"):
+            if s.get("error_streaks"):  # summaries written before the streak count have none
                 rec += f" ({s['streaks_recovered']}/{s['error_streaks']} streaks)"
             inter = "-"
             if s["interactions"]:

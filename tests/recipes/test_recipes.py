@@ -246,7 +246,7 @@ def test_reproduce_recipe_and_capability_rows():
     assert rows["onetwovla"] == {
         "long_horizon_avg": 0.75,
         "recovery": 2 / 6,
-        "recovery_streaks": 0.5,  # per streak: the recovery task's two misses of one streak count one
+        "recovery_streaks": 0.5,  # per streak 2 of 4, where per close it is 2 of 6
         "interaction": 0.75,
         "interaction_followed": 1.0,
         "grounding_single": 0.9,
