@@ -527,7 +527,7 @@ class TrainingSampler:
             return row
         tok, cfg = self.tokenizer, self.cfg
         p, pm = tok.encode_prefix(spec.prefix_text(cfg.context_scene, cfg.context_plan), cfg.max_prefix_len)
-        decision_id = tok.bor_id if spec.decision == keys.BOR else tok.boa_id
+        decision_id = tok.bor_id if spec.decision_token == keys.BOR else tok.boa_id
         s, sm, rm = tok.encode_suffix(decision_id, spec.target_text(), cfg.max_suffix_len)
         row = self._n_text
         self._text_rows[key] = row

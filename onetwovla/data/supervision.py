@@ -13,7 +13,9 @@ Reasoning interval ``[s, e)`` (R = reasoning in force, R_hat = updated reasoning
   last interval of the episode the action chunk is frozen to its first action so that the robot
   learns to stop (``ACT_FINAL``).
 Acting interval: ``[BOA]`` + actions given R (``ACT``); where an outdated R' is annotated, with
-  p = 0.4 -> 0 linearly, only ``[BOR]`` is supervised given R' (``OUTDATED_BOR``).
+  p = 0.4 -> 0 linearly, only ``[BOR]`` is supervised given R' (``OUTDATED_BOR``). Optionally (not
+  in the paper, off by default) with p = ``confirm_reasoning`` the reasoning text is R itself given
+  R, the decision unsupervised (``CONFIRM``): what reasoning at a frame that finished no step says.
 Robot question (0.2 / 0.2 / 0.2 / 0.4): R -> ``[BOR]`` + R_hat with the question (``QUESTION_ASK``);
   R_hat and the question in the dialogue -> ``[BOA]`` + frozen actions while waiting
   (``QUESTION_WAIT``: the prefix the deployed policy holds once it has spoken); answer in the prefix ->
@@ -74,6 +76,7 @@ class Case(enum.IntEnum):
     GROUNDING_FOLLOW = 17
     FLAT = 18
     NEXT_STEP = 19
+    CONFIRM = 20
 
 
 def _check_prob(name: str, p: float) -> None:
@@ -113,6 +116,15 @@ class SupervisionConfig:
     authors' rule). On Hotpot neither was better beyond the spread of training seeds (docs/results.md)."""
     freeze_final: bool = True
     """Freeze the action chunk in the final interval so that the robot learns to stop."""
+    confirm_reasoning: float = 0.0
+    """P(a frame of an acting interval teaches the reasoning text R given R itself, with the
+    decision and the actions unsupervised: ``CONFIRM``). Not in the paper, which supervises reasoning
+    text only where a step was finished, so every R in its data is followed by the next step's R.
+    A policy that decides to reason where nothing was finished (a grasp that closed on nothing
+    and lifted the empty gripper as the demonstrations lift the strainer) then reasons its way to
+    the next step: on plain Hotpot, to "The task is complete." With this rule the reasoning has
+    seen both at a reasoning point's R (the same R where the step is not done, the next one where
+    it is), so it must read the observation to choose. 0 = the authors' rules."""
     reasoning_dropout: float = 0.0
     """OneTwoVLA only: P(a robot sample is drawn as a flat one instead: instruction prefix,
     reference = current frame, actions supervised, no decision). Condition dropout as in
@@ -131,6 +143,7 @@ class SupervisionConfig:
             "grounding_pred_reasoning",
             "drop_state_history",
             "reasoning_dropout",
+            "confirm_reasoning",
         ):
             _check_prob(name, getattr(self, name))
         for name, n in (("question_probs", 4), ("intervention_probs", 3)):
@@ -192,8 +205,9 @@ class SampleSpec:
 
     @property
     def decision_token(self) -> int:
-        """The suffix's first token label: BOR for BOR targets, BOA otherwise (also when unsupervised)."""
-        return keys.BOR if self.decision == keys.BOR else keys.BOA
+        """The suffix's first token: ``[BOR]`` where the decision is BOR or reasoning text follows
+        (``CONFIRM`` leaves its decision unsupervised), ``[BOA]`` otherwise."""
+        return keys.BOR if self.decision == keys.BOR or self.reasoning_target is not None else keys.BOA
 
 
 def linear_prob(start: int, end: int, now: int, p_start: float, p_end: float) -> float:
@@ -369,6 +383,8 @@ def sample_spec(
             return ctx.spec(
                 Case.OUTDATED_BOR, cfg, rng, iv.outdated, keys.BOR, None, False, iv.outdated_reference
             )  # type: ignore[arg-type]
+    if cfg.confirm_reasoning > 0 and iv.reasoning is not None and rng.random() < cfg.confirm_reasoning:
+        return ctx.spec(Case.CONFIRM, cfg, rng, iv.reasoning, keys.IGNORE, iv.reasoning, False, own_ref)
     return ctx.spec(Case.ACT, cfg, rng, iv.reasoning, keys.BOA, None, True, own_ref)
 
 

@@ -100,9 +100,14 @@ def test_full_history_without_the_reference_floor(tok, robot_source):
     assert acting > 0
 
 
-def test_values_follow_the_rules(tok, robot_source):
-    cfg = SampleConfig(action_horizon=8, seed=3)
+TEXT_CASES = (Case.REASON, Case.FIRST_REASON, Case.QUESTION_ASK, Case.QUESTION_REASON, Case.CONFIRM)
+
+
+@pytest.mark.parametrize("confirm", [0.0, 0.3])
+def test_values_follow_the_rules(tok, robot_source, confirm):
+    cfg = SampleConfig(action_horizon=8, seed=3, supervision=SupervisionConfig(confirm_reasoning=confirm))
     s = TrainingSampler([robot_source], tok, cfg)
+    seen = set()
     for _ in range(4):
         b = s.sample(64)
         for i in range(64):
@@ -118,6 +123,7 @@ def test_values_follow_the_rules(tok, robot_source):
             ref = int(b[keys.REF_IMAGES][i, 0, 0, 0, 0])
             assert float(b[keys.REF_OBJECTS][i, 0, 2]) == ref
             case = Case(int(b[keys.CASE][i]))
+            seen.add(case)
             _, iv = ann.interval_at(t)
             if case in (Case.ACT_FRESH, Case.ACT_FINAL, Case.QUESTION_ACT, Case.GROUNDING_ACT):
                 assert iv.start <= ref <= t
@@ -151,10 +157,10 @@ def test_values_follow_the_rules(tok, robot_source):
             assert not pm[npre:].any()
             d = int(b[keys.DECISION][i])
             first = int(b[keys.SUFFIX_TOKENS][i, 0])
-            assert first == (tok.bor_id if d == keys.BOR else tok.boa_id)
+            assert first == (tok.bor_id if d == keys.BOR or case == Case.CONFIRM else tok.boa_id)
             rmask = b[keys.REASONING_MASK][i]
             assert not rmask[0]
-            if case in (Case.REASON, Case.FIRST_REASON, Case.QUESTION_ASK, Case.QUESTION_REASON):
+            if case in TEXT_CASES:
                 nsuf = int(b[keys.SUFFIX_MASK][i].sum())
                 assert b[keys.SUFFIX_TOKENS][i, nsuf - 1] == tok.eos_id and rmask[1:nsuf].all()
                 assert not b[keys.ACTION_MASK][i]
@@ -164,6 +170,10 @@ def test_values_follow_the_rules(tok, robot_source):
                 assert d == keys.IGNORE and b[keys.ACTION_MASK][i]
             if case == Case.OUTDATED_BOR:
                 assert d == keys.BOR and not b[keys.ACTION_MASK][i] and int(b[keys.SUFFIX_MASK][i].sum()) == 1
+            if case == Case.CONFIRM:
+                assert d == keys.IGNORE and iv.kind == "acting"
+                assert tok.decode(b[keys.SUFFIX_TOKENS][i, 1 : nsuf - 1].tolist()) == iv.reasoning.render()
+    assert (Case.CONFIRM in seen) == (confirm > 0)
 
 
 def test_prefix_text_decodes(tok, robot_source):

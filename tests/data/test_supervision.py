@@ -115,6 +115,22 @@ def test_acting_and_outdated_bor():
     assert {s.case for s in draw(LH, 26, use_outdated=False)} == {Case.ACT}
 
 
+def test_confirm_restates_the_reasoning_in_force():
+    assert Case.CONFIRM not in {s.case for s in draw(LH, 30, use_outdated=False)}  # off by default
+    got = by_case(draw(LH, 30, use_outdated=False, confirm_reasoning=0.25))
+    assert set(got) == {Case.ACT, Case.CONFIRM}
+    assert 0.18 < len(got[Case.CONFIRM]) / 400 < 0.32
+    iv = LH.intervals[3]
+    c = got[Case.CONFIRM][0]
+    assert c.context == iv.reasoning and c.reasoning_target == iv.reasoning
+    assert c.target_text() == iv.reasoning.render()
+    assert c.decision == keys.IGNORE and c.decision_token == keys.BOR and not c.supervise_actions
+    assert c.reference == iv.reference
+    # reasoning intervals keep their own rules
+    assert Case.CONFIRM not in {s.case for s in draw(LH, 21, confirm_reasoning=1.0)}
+    assert {s.case for s in draw(LH, 30, use_outdated=False, confirm_reasoning=1.0)} == {Case.CONFIRM}
+
+
 def test_question_cases():
     iv = QA.intervals[2]
     got = by_case(draw(QA, 22))
