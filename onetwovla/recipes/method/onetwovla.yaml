@@ -31,6 +31,11 @@ loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_pass
 # and [BOA]: on cocktail_two OneTwoVLA scored 0/20 with it, 7/40 without (two training seeds); on
 # Hotpot 81/120 without it against 61/120 with it over two training seeds (docs/results.md).
 # +sample.supervision.use_outdated=true restores it.
+# +sample.supervision.confirm_reasoning=0.05 trains 5% of the acting frames to restate the R in force
+# (decision and actions unsupervised; not in the paper). On Hotpot at 7,000 steps it took the false
+# finish after a missed strainer grasp away (0 of 60 episodes against 7 of 40) but not the miss:
+# 16/20 and 11/20 over two training seeds against 10/20 and 12/20 (docs/results.md, "Runs of the
+# main job"), so it stays off.
 supervision: {use_outdated: false}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
