@@ -124,7 +124,10 @@ class SupervisionConfig:
     and lifted the empty gripper as the demonstrations lift the strainer) then reasons its way to
     the next step: on plain Hotpot, to "The task is complete." With this rule the reasoning has
     seen both at a reasoning point's R (the same R where the step is not done, the next one where
-    it is), so it must read the observation to choose. 0 = the authors' rules."""
+    it is), so it must read the observation to choose. On Hotpot at 7,000 steps, 0.05 left no
+    false finish in 40 episodes over two training seeds (7 of 40 without), but the robot did not
+    regrasp after the reasoning restated the lift: 27/40 against 22/40 (docs/results.md, "Runs of
+    the main job"). 0 = the authors' rules."""
     reasoning_dropout: float = 0.0
     """OneTwoVLA only: P(a robot sample is drawn as a flat one instead: instruction prefix,
     reference = current frame, actions supervised, no decision). Condition dropout as in
