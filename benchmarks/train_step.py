@@ -10,10 +10,11 @@ so sequence lengths are the main job's. All variants train identical copies of t
 same batches, round-robin, so the ratio is paired per round.
 
     MUJOCO_GL=egl python benchmarks/train_step.py [--method onetwovla|flat] [--batch-size 16] [--dataset DIR]
-        [--without-reference] [--flow-draws 2 4]
+        [--without-reference] [--flow-draws 2 4] [--full-slots]
 
 ``--flow-draws K ...`` also times the trainer's step with K flow-matching draws per sample (K
-action-expert blocks beside one prefix pass, ``method.loss.flow_draws``).
+action-expert blocks beside one prefix pass, ``method.loss.flow_draws``). ``--full-slots`` also
+times it with every object slot in the prefix (``OneTwoVLAConfig.drop_empty_slots=False``).
 """
 
 from __future__ import annotations
@@ -78,6 +79,11 @@ def main(argv: list[str] | None = None) -> None:
         help="also time the trainer's step on a model without the reference frame (the baselines' layout)",
     )
     p.add_argument("--flow-draws", type=int, nargs="*", default=[], help="also time K flow draws per sample")
+    p.add_argument(
+        "--full-slots",
+        action="store_true",
+        help="also time the trainer's step with every object slot kept (drop_empty_slots=False)",
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -116,6 +122,11 @@ def main(argv: list[str] | None = None) -> None:
         bare = OneTwoVLA(model_config("tiny", tok, sampler, scfg, {"use_reference": False}))
         bare.set_normalization(sampler.stats())
         fns[no_ref] = step_fn(bare, batches, fused=True, split=True)
+    full_slots = "the trainer's step with every object slot kept (drop_empty_slots=False)"
+    if args.full_slots:
+        keep = OneTwoVLA(model_config("tiny", tok, sampler, scfg, {"drop_empty_slots": False}))
+        keep.load_state_dict(base.state_dict())
+        fns[full_slots] = step_fn(keep, batches, fused=True, split=True)
     draws = {k: f"the trainer's step with {k} flow draws per sample" for k in args.flow_draws}
     for k, name in draws.items():
         fns[name] = step_fn(copy.deepcopy(base), batches, fused=True, split=True, flow_draws=k)
@@ -138,6 +149,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.without_reference:
         ratio = fmt_ratio(times[no_ref], new)
         rows.append(["ratio without / with the reference frame (the trainer's step)", ratio])
+    if args.full_slots:
+        ratio = fmt_ratio(new, times[full_slots])
+        rows.append(["ratio empty object slots dropped (the default) / every slot kept", ratio])
     for k, name in draws.items():
         rows.append([f"ratio {k} flow draws / 1 (the trainer's step)", fmt_ratio(times[name], new)])
     lines += ["", *md_table(["variant", "ms per step, median (IQR)"], rows)]

@@ -127,7 +127,11 @@ class SupervisionConfig:
     it is), so it must read the observation to choose. On Hotpot at 7,000 steps, 0.05 left no
     false finish in 40 episodes over two training seeds (7 of 40 without), but the robot did not
     regrasp after the reasoning restated the lift: 27/40 against 22/40 (docs/results.md, "Runs of
-    the main job"). 0 = the authors' rules."""
+    the main job"). On ``hotpot_recovery``, whose data hold the regrasp, it scored 5/20 and 18/20
+    against 8/20 and 13/20 (training seeds 1 and 2; no false finish against 14); at seed 1 the
+    reasoning went back from the failure's R to the R before the miss and restated it, up to 120
+    times an episode (docs/results.md, "A reasoning that restates R, on the recovery task").
+    0 = the authors' rules."""
     reasoning_dropout: float = 0.0
     """OneTwoVLA only: P(a robot sample is drawn as a flat one instead: instruction prefix,
     reference = current frame, actions supervised, no decision). Condition dropout as in

@@ -127,6 +127,13 @@ class OneTwoVLAConfig:
     each observation token changes with the prefix content. ``"slots"``: every observation slot and
     text index keeps its own position, and the suffix starts at ``num_obs_tokens + max_prefix_len``
     whatever the prefix holds, so those distances are constant (checkpoints of pi0 expect "packed")."""
+    drop_empty_slots: bool = True
+    """With ``"packed"`` positions, move each sample's real object rows to the front (in their order)
+    and cut the object tokens to the batch's fullest sample: empty slots are masked and take no
+    position, so every output is unchanged while the batch stops paying for the catalogue's unused
+    slots (on Hotpot 2 of 12 rows per frame: 0.95x OneTwoVLA's training step, 0.94x flat's).
+    ``False`` keeps the prefix length the config fixes (static shapes); ``"slots"`` positions
+    always keep every slot."""
     context_scene: bool = True
     """Keep the scene description of the reasoning in force in the prefix (the paper's layout).
     ``False``: the prefix carries its plan, history, next step and dialogue fields only; the scene

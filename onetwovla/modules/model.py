@@ -96,6 +96,18 @@ def _require(td: TensorDictBase, key: str, owner: str) -> Tensor:
     return td.get(key)
 
 
+def _drop_empty_slots(tokens: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """Object tokens (B, K, W) and their mask (B, K) with each sample's real slots moved to the
+    front in their order, cut to the batch's most real slots. Empty slots are masked keys and, with
+    packed positions, take no position, so every real token's output is what it was: the batch just
+    stops paying for the catalogue's unused slots (on Hotpot 2 of 12 rows per frame)."""
+    n = int(mask.sum(1).max())
+    if n == mask.shape[1]:
+        return tokens, mask
+    order = torch.sort((~mask).to(torch.uint8), dim=1, stable=True).indices[:, :n]
+    return tokens.gather(1, order[..., None].expand(-1, -1, tokens.shape[-1])), mask.gather(1, order)
+
+
 def _last_true(mask: Tensor) -> Tensor:
     """Index of the last True per row.  (B, L) -> (B,)"""
     idx = torch.arange(mask.shape[1], device=mask.device)
@@ -296,6 +308,8 @@ class OneTwoVLA(nn.Module):
                         f"got {tuple(rows.shape)}"
                     )
                 tok, m = self.objects(rows, frame, obj_key, name_embed=names)
+                if c.drop_empty_slots and c.positions == "packed":  # "slots" keeps every slot's position
+                    tok, m = _drop_empty_slots(tok, m)
                 parts.append(tok)
                 masks.append(m)
         if c.state_token:

@@ -35,7 +35,8 @@ loss: {decision_weight: 1.0, reasoning_weight: 1.0, flow_weight: 1.0, split_pass
 # (decision and actions unsupervised; not in the paper). On Hotpot at 7,000 steps it took the false
 # finish after a missed strainer grasp away (0 of 60 episodes against 7 of 40) but not the miss:
 # 16/20 and 11/20 over two training seeds against 10/20 and 12/20 (docs/results.md, "Runs of the
-# main job"), so it stays off.
+# main job"); on hotpot_recovery 5/20 and 18/20 against 8/20 and 13/20, the first going back from
+# the failure's R to the R before the miss and restating it (docs/results.md), so it stays off.
 supervision: {use_outdated: false}
 policy:                                    # onetwovla.policy.PolicyConfig
   replan_every: 4                          # a new chunk every 0.2 s (appendix "Deployment")
