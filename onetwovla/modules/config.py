@@ -159,6 +159,13 @@ class OneTwoVLAConfig:
     the reasoning to call the task finished. The action expert reads s_t either way, as in pi0.
     A sample without proprio (``STATE_IS_PAD``, vision-language data) skips the term. Off by
     default (pi0 has no such head); the ``onetwovla`` method recipe turns it on."""
+    decision_history: bool = False
+    """With ``decision_state``, the decision-only term reads the whole proprio history
+    (``state_history`` frames, the sampler's ``state_offsets``) instead of s_t alone, so the
+    decision can tell a still robot from a moving one at the same pose (on Cocktail with the rest
+    pose, the gripper standing over a bottle it has just returned and the one descending to the
+    same bottle). Without ``decision_state`` there is no such head and it has no effect (so
+    ``decision_state=False`` alone turns the head off in a recipe that sets both)."""
     use_reference: bool = True
     """Also encode the reference observation (images/objects of the latest reasoning step, Sec. 3.1)."""
     reference_blank_columns: tuple[int, ...] = ()

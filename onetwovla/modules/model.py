@@ -163,8 +163,9 @@ class OneTwoVLA(nn.Module):
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
         if config.decision_state:
+            d_state = config.state_dim * (config.state_history if config.decision_history else 1)
             self.decision_state = nn.Sequential(
-                nn.Linear(b.width + config.state_dim, b.width), nn.GELU(), nn.Linear(b.width, b.width)
+                nn.Linear(b.width + d_state, b.width), nn.GELU(), nn.Linear(b.width, b.width)
             )
         self.register_buffer("state_mean", torch.zeros(config.state_dim))
         self.register_buffer("state_std", torch.ones(config.state_dim))
@@ -330,11 +331,14 @@ class OneTwoVLA(nn.Module):
 
     def decision_feature(self, hidden: Tensor, td: TensorDictBase, owner: str = "OneTwoVLA") -> Tensor:
         """The feature the decision is read from: the final hidden at [EOP] (B, W), plus, with
-        ``config.decision_state``, the decision-only term of s_t (zero for samples whose
-        ``STATE_IS_PAD`` is set). Nothing else reads it, so s_t reaches the decision alone."""
+        ``config.decision_state``, the decision-only term of s_t, or of the whole proprio history
+        with ``config.decision_history`` (zero for samples whose ``STATE_IS_PAD`` is set). Nothing
+        else reads it, so the proprio reaches the decision alone."""
         if not self.config.decision_state:
             return hidden
         state, real = self._current_state(td, owner)
+        if self.config.decision_history:  # every frame of the history, oldest first
+            state = self.normalize_state(self._check_state(td.get(keys.STATE))).flatten(1)
         delta = self.decision_state(torch.cat([hidden, state.to(hidden.dtype)], dim=-1))
         return hidden + delta * real[:, None].to(delta.dtype)
 

@@ -112,3 +112,41 @@ def test_round_trip_keeps_the_head(cfg, tmp_path):
     torch.testing.assert_close(
         back.decision_logits(back.encode_prefix(td)), model.decision_logits(model.encode_prefix(td))
     )
+
+
+def test_decision_history_reads_every_proprio_frame_and_only_for_the_decision(cfg):
+    hist_cfg = dataclasses.replace(cfg, decision_history=True)
+    model = _trained_like(hist_cfg)
+    width = model.config.backbone.width
+    assert model.decision_state[0].in_features == width + cfg.state_dim * cfg.state_history
+    td = hist_cfg.fake_batch(4, seed=1)
+    noise, time = _draws(hist_cfg, 4)
+    base = _run(model, td, noise, time)
+    older = td.clone()
+    older[keys.STATE][:, 0] += 3.0  # the oldest frame: a robot that moved to the same s_t
+    out = _run(model, older, noise, time)
+    assert (out[OUT_DECISION_LOGITS] - base[OUT_DECISION_LOGITS]).abs().min() > 1e-3
+    torch.testing.assert_close(out[OUT_SUFFIX_HIDDEN], base[OUT_SUFFIX_HIDDEN], rtol=0, atol=0)
+    cached = model.decision_logits(model.encode_prefix(older))
+    torch.testing.assert_close(cached, out[OUT_DECISION_LOGITS], rtol=1e-5, atol=1e-5)
+    # a sample without proprio still skips the term
+    older[keys.STATE_IS_PAD] = torch.tensor([True, False, False, False])
+    plain = OneTwoVLA(dataclasses.replace(cfg, decision_state=False)).eval()
+    plain.load_state_dict(model.state_dict(), strict=False)
+    torch.testing.assert_close(
+        _run(model, older, noise, time)[OUT_DECISION_LOGITS][0],
+        _run(plain, older, noise, time)[OUT_DECISION_LOGITS][0],
+        rtol=0,
+        atol=1e-6,
+    )
+
+
+def test_decision_history_without_decision_state_builds_no_head(cfg):
+    plain = dataclasses.replace(cfg, decision_state=False)
+    torch.manual_seed(0)
+    a = OneTwoVLA(dataclasses.replace(plain, decision_history=True)).eval()
+    torch.manual_seed(0)
+    b = OneTwoVLA(plain).eval()
+    assert not hasattr(a, "decision_state") and a.state_dict().keys() == b.state_dict().keys()
+    td = cfg.fake_batch(2, seed=5)
+    torch.testing.assert_close(a.decision_logits(a.encode_prefix(td)), b.decision_logits(b.encode_prefix(td)))

@@ -11,6 +11,7 @@ from recipe_helpers import METHODS, TASKS, TINY, compose
 
 from onetwovla.data.samples import TrainingSampler
 from onetwovla.eval.recipe import evaluate_from_recipe
+from onetwovla.modules import OneTwoVLAConfig
 from onetwovla.train.config import TrainConfig
 from onetwovla.train.recipe import RECIPE_FILE, train_from_recipe, training_settings
 
@@ -87,10 +88,12 @@ def test_baselines_keep_pi0s_layout_without_state_token_or_reference_frame():
     from onetwovla.train.recipe import model_overrides
 
     # OneTwoVLA: tiny's prefix (no state token, reference frame) and s_t for the decision alone
-    assert model_overrides(compose(["method=onetwovla"])) == {"decision_state": True}
-    assert model_overrides(compose(["method=onetwovla_vl"])) == {"decision_state": True}
+    on = {"decision_state": True, "decision_history": True}
+    assert model_overrides(compose(["method=onetwovla"])) == on
+    assert model_overrides(compose(["method=onetwovla_vl"])) == on
     off = compose(["method=onetwovla", "+model.overrides.decision_state=false"])
-    assert model_overrides(off) == {"decision_state": False}
+    assert model_overrides(off) == {"decision_state": False, "decision_history": True}
+    assert not OneTwoVLAConfig.tiny(**model_overrides(off)).decision_state
     for method in ("flat", "dual_system"):
         pi0 = {"state_token": False, "use_reference": False}
         assert model_overrides(compose([f"method={method}"])) == pi0

@@ -12,8 +12,15 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # misses on hotpot_recovery and hotpot_regrasp (two training seeds each; 5 of 41 with neither option
 # in the capability rerun) and was level on Hotpot and hotpot_hri (docs/results.md, "The proprio
 # for the decision alone").
-# +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default).
-model_overrides: {decision_state: true}
+# decision_history gives that head the proprio history (t-5, t-1, t) instead of s_t alone, so it
+# sees whether the robot stands or moves: on cocktail_two, where the gripper over a bottle it has just
+# put back and the gripper on its way down to take it differ only in that, the second reasoning came
+# at the bottle's return in 40 of 40 episodes against 11 of 40 and OneTwoVLA scored 18/40 against
+# 7/40 (two training seeds each; flat 0/20); on Hotpot at 7,000 steps 32/40 against 24/40, within
+# one run's spread (docs/results.md, "The proprio history for the decision").
+# +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default);
+# +model.overrides.decision_history=false the decision on s_t alone.
+model_overrides: {decision_state: true, decision_history: true}
 # "+model.overrides.reference_blank_columns=[x,y,z,yaw_sin,yaw_cos,tilt,held,grasp_dx,grasp_dy,grasp_dz]"
 # leaves the pose and the columns measured from the gripper out of the reference rows (they keep
 # which objects were visible and what they look like). On hotpot_regrasp it took OneTwoVLA from
