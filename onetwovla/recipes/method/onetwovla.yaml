@@ -16,8 +16,9 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # sees whether the robot stands or moves: on cocktail_two, where the gripper over a bottle it has just
 # put back and the gripper on its way down to take it differ only in that, the second reasoning came
 # at the bottle's return in 40 of 40 episodes against 11 of 40 and OneTwoVLA scored 18/40 against
-# 7/40 (two training seeds each; flat 0/20); on Hotpot at 7,000 steps 32/40 against 24/40, within
-# one run's spread (docs/results.md, "The proprio history for the decision").
+# 7/40 (two training seeds each; flat 0/20); on Hotpot at 7,000 steps 32/40 against 24/40 and on
+# hotpot_recovery 28/40 against 21/40, within the spread of training seeds (docs/results.md, "The
+# proprio history for the decision").
 # +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default);
 # +model.overrides.decision_history=false the decision on s_t alone.
 model_overrides: {decision_state: true, decision_history: true}
