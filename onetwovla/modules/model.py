@@ -322,9 +322,11 @@ class OneTwoVLA(nn.Module):
         n_obs = sum(p.shape[1] for p in parts[:-1])
         return torch.cat(parts, dim=1), torch.cat(masks, dim=1), n_obs + _last_true(tmask)
 
-    def _current_state(self, td: TensorDictBase, owner: str) -> tuple[Tensor, Tensor]:
-        """Normalised s_t (B, D_s) and whether each sample has proprio (B,) (``STATE_IS_PAD`` unset)."""
-        state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner))[:, -1])
+    def _current_state(self, td: TensorDictBase, owner: str, history: bool = False) -> tuple[Tensor, Tensor]:
+        """Normalised s_t (B, D_s), or with ``history`` every proprio frame, oldest first
+        (B, T_s * D_s), and whether each sample has proprio (B,) (``STATE_IS_PAD`` unset)."""
+        state = self.normalize_state(self._check_state(_require(td, keys.STATE, owner)))
+        state = state.flatten(1) if history else state[:, -1]
         if keys.STATE_IS_PAD in td.keys():
             return state, ~td.get(keys.STATE_IS_PAD).bool().reshape(-1)
         return state, torch.ones(state.shape[0], dtype=torch.bool, device=state.device)
@@ -336,9 +338,7 @@ class OneTwoVLA(nn.Module):
         else reads it, so the proprio reaches the decision alone."""
         if not self.config.decision_state:
             return hidden
-        state, real = self._current_state(td, owner)
-        if self.config.decision_history:  # every frame of the history, oldest first
-            state = self.normalize_state(self._check_state(td.get(keys.STATE))).flatten(1)
+        state, real = self._current_state(td, owner, history=self.config.decision_history)
         delta = self.decision_state(torch.cat([hidden, state.to(hidden.dtype)], dim=-1))
         return hidden + delta * real[:, None].to(delta.dtype)
 
