@@ -18,9 +18,10 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # at the bottle's return in 40 of 40 episodes against 11 of 40 and OneTwoVLA scored 18/40 against
 # 7/40 (two training seeds each; flat 0/20); on Hotpot at 7,000 steps 32/40 against 24/40 and on
 # hotpot_recovery 28/40 against 21/40, within the spread of training seeds (docs/results.md, "The
-# proprio history for the decision"). On hotpot_hri, whose demonstrations hold no missed grasp, it
-# reasons where a place motion ends after a miss too: 14 false finishes over two seeds against 3,
-# 26/40 against 29/40 with s_t alone (docs/results.md, "The four Hotpot tasks with the history").
+# proprio history for the decision"). On hotpot_hri from demonstrations without a missed grasp it
+# reasoned where a place motion ends after a miss too: 14 false finishes over two seeds against 3,
+# 26/40 against 29/40 with s_t alone (docs/results.md, "The four Hotpot tasks with the history");
+# from the task file's demonstrations with missed grasps, 32/40 and 5 false finishes.
 # +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default);
 # +model.overrides.decision_history=false the decision on s_t alone.
 model_overrides: {decision_state: true, decision_history: true}

@@ -1,9 +1,16 @@
 # Hotpot with human-robot interaction (paper Sec. 4.3): "Dip the beef for me.", then the human asks
 # for another vegetable; the robot must ask which one and follow the answer.
+# The demonstrations also miss an ingredient's first grasp with p = 0.3 (food_miss_prob, as in
+# hotpot_regrasp: a "failure" reasoning, then a regrasp that names its plan step). Without misses
+# the place motion alone marks a vegetable done there, and OneTwoVLA, whose decision reads the
+# proprio history, reasoned at its end after a grasp that had closed on nothing and then claimed the
+# task complete: 16/20 and 10/20 (training seeds 0, 1), 14 false finishes; with them 18/20 and
+# 14/20, 5 (docs/results.md, "hotpot_hri with missed grasps in its demonstrations").
+# onetwovla-collect recipe=hotpot_hri +env.food_miss_prob=0.0 collects without them.
 id: hotpot_hri
 name: Hotpot
 dataset: ${root}/data/${task.id}
-collect: {episodes: 150, seed: 0, failures: 0.0, interaction: 0.5}
+collect: {episodes: 150, seed: 0, failures: 0.0, interaction: 0.5, env: {food_miss_prob: 0.3, retry_step: plan}}
 env_kwargs: {}
 eval_env_kwargs: {interaction: true}
 required_fields: [scene, plan, history, next_step]
