@@ -5,7 +5,8 @@
 # the place motion alone marks a vegetable done there, and OneTwoVLA, whose decision reads the
 # proprio history, reasoned at its end after a grasp that had closed on nothing and then claimed the
 # task complete: 16/20 and 10/20 (training seeds 0, 1), 14 false finishes; with them 18/20 and
-# 14/20, 5 (docs/results.md, "hotpot_hri with missed grasps in its demonstrations").
+# 14/20, 5, and 18/20 at seed 2 (docs/results.md, "hotpot_hri with missed grasps in its
+# demonstrations").
 # onetwovla-collect recipe=hotpot_hri +env.food_miss_prob=0.0 collects without them.
 id: hotpot_hri
 name: Hotpot
