@@ -21,7 +21,7 @@ prefix_mode: reasoning                     # prefix = instruction + interaction 
 # proprio history for the decision"). On hotpot_hri from demonstrations without a missed grasp it
 # reasoned where a place motion ends after a miss too: 14 false finishes over two seeds against 3,
 # 26/40 against 29/40 with s_t alone (docs/results.md, "The four Hotpot tasks with the history");
-# from the task file's demonstrations with missed grasps, 32/40 and 5 false finishes.
+# from the task file's demonstrations with missed grasps (hotpot_hri.yaml), 50/60 over three seeds.
 # +model.overrides.decision_state=false restores the pi0 layout's decision (OneTwoVLAConfig's default);
 # +model.overrides.decision_history=false the decision on s_t alone.
 model_overrides: {decision_state: true, decision_history: true}
