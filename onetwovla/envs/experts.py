@@ -280,7 +280,8 @@ class TomatoEggExpert(ScriptedExpert):
         env = self.env
         o = env.objects[key]
         firm = False
-        for _attempt in range(3):
+        for _attempt in range(4):  # a missed grasp, a slip, the firm regrasp
+            slipped = env.slipped
             start = o.pos.copy()
             width = 0.0 if firm else 0.75 * o.grasp_width
             yield from self.approach_and_grasp(self.jitter(o.grasp_point(), 0.003), width=width, safe_z=0.26)
@@ -290,8 +291,8 @@ class TomatoEggExpert(ScriptedExpert):
             d = o.top() - o.grasp_point()
             pre = np.array([m[0], m[1] + float(np.linalg.norm(d)) * np.sin(self.POUR_TILT), 0.26])
             yield from self.move(self.jitter(pre, 0.003), tol=0.006, abort=lost)
-            if lost():  # slipped while carried: regrasp firmly
-                firm = True
+            if lost():  # slipped while carried: regrasp firmly; closed beside it: retry where it lies
+                firm = firm or env.slipped > slipped
                 continue
             yield from self.move(env.ee_pos.copy(), tilt=self.POUR_TILT, tol=0.01)
             yield from self.wait_until(lambda: key in env.poured, max_steps=12)

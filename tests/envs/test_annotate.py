@@ -19,6 +19,7 @@ CASES = [
     ("Cocktail", {"ask": True}),
     ("Cocktail", {"interruption": True}),
     ("TomatoEgg", {"slip_prob": 1.0}),
+    ("TomatoEgg", {"slip_prob": 1.0, "miss_prob": 1.0}),
     ("GroundingSingle", {}),
     ("GroundingOpenWorld", {"splits": ("seen_robot", "seen_vl_only", "unseen")}),
 ]

@@ -193,6 +193,8 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/Hotpot-v0", strainer_offset=-0.01)
     with pytest.raises(ValueError, match="retry_step"):
         gym.make("onetwovla/Hotpot-v0", retry_step="again")
+    with pytest.raises(ValueError, match="TomatoEgg: miss_prob"):
+        gym.make("onetwovla/TomatoEgg-v0", miss_prob=1.5)
     with pytest.raises(ValueError, match="recipe"):
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):

@@ -9,6 +9,7 @@ import pytest
 import onetwovla.envs  # noqa: F401
 from onetwovla.envs.rollout import run_expert
 from onetwovla.envs.tasks.hotpot import INGREDIENTS
+from onetwovla.envs.tasks.tomato_egg import RETRY
 
 SEEDS = {"Hotpot": 20, "Cocktail": 8, "TomatoEgg": 8, "GroundingSingle": 20, "GroundingOpenWorld": 20}
 
@@ -154,6 +155,65 @@ def test_tomato_egg_slip_is_recovered_with_a_firm_grasp():
         oil = [e for e in d.events if e["type"] == "grasped" and e["object"] == "oil"]
         assert [g["firm"] for g in oil] == [False, True]
         assert any(e["type"] == "failure" and e["what"] == "oil_slipped" for e in d.events)
+
+
+def test_tomato_egg_missed_bottle_grasps_are_retried_where_the_bottle_now_lies():
+    env = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False, miss_prob=1.0, slip_prob=1.0)
+    for s in range(2):
+        d = run_expert(env, seed=s)
+        assert d.success, s
+        slid = [e for e in d.events if e["type"] == "bottle_slid"]
+        fails = [e for e in d.events if e["type"] == "failure"]
+        assert [e["what"] for e in slid] == ["oil", "liquid"]  # each first grasp misses
+        assert [e["what"] for e in fails] == ["oil_grasp_missed", "oil_slipped", "liquid_grasp_missed"]
+        for f in fails:  # the next grasp after each failure takes that bottle
+            nxt = next(e for e in d.events if e["type"] == "grasped" and e["frame"] > f["frame"])
+            assert nxt["object"] == f["what"].split("_")[0]
+        oil = [e for e in d.events if e["type"] == "grasped" and e["object"] == "oil"]
+        assert [g["firm"] for g in oil] == [False, True]  # a miss is retried as before, a slip firmly
+        points = [p for p in d.points if p["kind"] == "failure"]
+        assert [p["frame"] for p in points] == [e["frame"] for e in fails]
+        said = [(p["content"].scene.split(". ")[-1], p["content"].next_step) for p in points]
+        assert said == [
+            ("But the gripper closed beside the oil bottle.", "Retry to grasp the oil bottle."),
+            ("But I discover that the oil bottle slips from the gripper.", RETRY),
+            (
+                "But the gripper closed beside the tomato and egg liquid.",
+                "Retry to grasp the tomato and egg liquid.",
+            ),
+        ]
+        assert env.unwrapped.task_info()["missed"] == 2 and env.unwrapped.task_info()["slipped"] == 1
+
+
+def test_tomato_egg_misses_without_injection_change_nothing():
+    kw = dict(render_cameras=False, slip_prob=1.0)
+    a = run_expert(gym.make("onetwovla/TomatoEgg-v0", **kw), seed=3)
+    b = run_expert(gym.make("onetwovla/TomatoEgg-v0", miss_prob=0.0, **kw), seed=3)
+    assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
+
+
+def _close_at(env, offset, widths=(0.08,) * 3 + (0.0,) * 4):
+    """Put the gripper at the oil bottle's grasp point plus ``offset``, then open and close it."""
+    u = env.unwrapped
+    u.ee_pos = u.objects["oil"].grasp_point() + np.asarray(offset)
+    u._sync()
+    for width in widths:
+        env.step(np.array([0, 0, 0, 0, 0, 0, width], np.float32))
+    return [e for e in u.event_log if e["type"] == "failure"]
+
+
+def test_tomato_egg_a_close_beside_a_bottle_is_a_failure_and_one_above_it_is_not():
+    env = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False)
+    env.reset(seed=0)
+    fails = _close_at(env, (0.0, 0.035, 0.0))  # a policy's lateral miss
+    assert [e["what"] for e in fails] == ["oil_grasp_missed"] and env.unwrapped.held is None
+    points = [p["frame"] for p in env.unwrapped.reasoning_points if p["kind"] == "failure"]
+    assert points == [fails[0]["frame"]]
+    assert len(_close_at(env, (0.0, 0.035, 0.0))) == 2  # a second close beside it is a second failure
+    env.reset(seed=0)
+    assert _close_at(env, (0.0, 0.0, 0.06)) == []  # well above it (where a slipped bottle leaves the gripper)
+    env.reset(seed=0)
+    assert _close_at(env, (0.0, 0.0, 0.0)) == [] and env.unwrapped.held is env.unwrapped.objects["oil"]
 
 
 def test_hotpot_interaction_the_human_names_the_vegetable_after_the_question():

@@ -4,9 +4,17 @@ Pour oil, then the tomato and egg liquid into the cooking machine; once cooking 
 the spoon from its rack, scoop the scramble out, lower it onto the plate and put the spoon into the
 machine. The machine's contents are below its rim, hidden from the base camera.
 
-Switch ``slip_prob``: chance per episode that the oil bottle slips out of a loose grasp while it
-is carried (a ``failure`` event); a firm regrasp (gripper width target well below the bottle's
-width) never slips.
+Switches:
+
+* ``slip_prob``: chance per episode that the oil bottle slips out of a loose grasp while it is
+  carried (a ``failure`` event); a firm regrasp (gripper width target well below the bottle's
+  width) never slips;
+* ``miss_prob``: chance per bottle (the oil, the tomato and egg liquid) that its first grasp misses:
+  the bottle slides ``BOTTLE_SLIDE`` across the table as the gripper comes down, so the gripper
+  closes beside it. A grasp that closes past a bottle's width beside it with nothing held is a
+  failure whether injected or not (a policy's lateral miss is one), each with its own reasoning
+  point ("But the gripper closed beside the oil bottle.", next step "Retry to grasp the oil
+  bottle."); the expert retries where the bottle lies now.
 """
 
 from __future__ import annotations
@@ -27,6 +35,9 @@ PLAN = (
 )
 SLIPPED = "But I discover that the oil bottle slips from the gripper."
 RETRY = "Retry to grasp the oil bottle with increased firmness."
+BOTTLES = ("oil", "liquid")
+BOTTLE_NAMES = {"oil": "oil bottle", "liquid": "tomato and egg liquid"}
+BOTTLE_SLIDE = 0.035  # m an injected miss moves the bottle (Hotpot's food slide)
 MACHINE_HALF = (0.09, 0.09, 0.06)
 FOOD_Z = 0.07  # opaque food surface inside the machine
 RACK = (0.27, -0.24)
@@ -43,10 +54,12 @@ class TomatoEggEnv(TabletopEnv):
     task_id = "TomatoEgg"
     default_max_steps = 600
 
-    def __init__(self, slip_prob: float = 0.0, **kwargs):
-        if not 0.0 <= slip_prob <= 1.0:
-            raise ValueError(f"TomatoEgg: slip_prob must lie in [0, 1], got {slip_prob}")
+    def __init__(self, slip_prob: float = 0.0, miss_prob: float = 0.0, **kwargs):
+        for name, v in (("slip_prob", slip_prob), ("miss_prob", miss_prob)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"TomatoEgg: {name} must lie in [0, 1], got {v}")
         self.slip_prob = float(slip_prob)
+        self.miss_prob = float(miss_prob)
         super().__init__(**kwargs)
 
     def object_specs(self) -> list[ObjectSpec]:
@@ -113,6 +126,12 @@ class TomatoEggEnv(TabletopEnv):
         self._slip_after = int(rng.integers(3, 8))
         self._carry_steps = 0
         self.slipped = 0
+        # bottles whose first grasp will miss (no draw when off: the default episodes stay as they were)
+        p_miss = self.miss_prob
+        self.miss_pending = {k for k in BOTTLES if rng.random() < p_miss} if p_miss > 0 else set()
+        self.missed = 0
+        self.missed_bottle: str | None = None
+        self._last_width: float | None = None
         self.failure_active = False
         self._set_food_colour((0.3, 0.3, 0.32))
         self.instruction = "Make me a plate of tomato-egg scramble."
@@ -134,8 +153,9 @@ class TomatoEggEnv(TabletopEnv):
 
     def on_grasped(self, obj: SceneObject) -> None:
         self._carry_steps = 0
-        if obj.key == "oil":
+        if obj.key in BOTTLES:
             self.failure_active = False
+            self.missed_bottle = None
         if obj.key == "spoon" and self.cooked_at is not None and PLAN[2] not in self.done_steps:
             self.complete_step(PLAN[2])
             self.mark_reasoning("subtask", self.reasoning())
@@ -151,7 +171,39 @@ class TomatoEggEnv(TabletopEnv):
             self.complete_step(PLAN[3])
             self.mark_reasoning("subtask", self.reasoning())
 
+    def _grasp_misses(self) -> None:
+        """Injected misses (a bottle slides as the gripper comes down on it) and detected ones (the
+        fingers closed past a bottle's width beside it, nothing held)."""
+        width, last = self.finger_width(), self._last_width
+        self._last_width = width
+        if self.held is not None:
+            return
+        for key in sorted(self.miss_pending):
+            o = self.objects[key]
+            if np.linalg.norm(self.ee_pos - o.grasp_point()) >= 0.05:
+                continue
+            self.miss_pending.discard(key)
+            a = self.np_random.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(a), np.sin(a)]) * BOTTLE_SLIDE
+            o.pos = o.pos + np.r_[d, 0.0]
+            self.emit("bottle_slid", what=key, shift=d.round(4).tolist())
+        if last is None:
+            return
+        for key in BOTTLES:
+            o = self.objects[key]
+            if key in self.poured or not last > o.grasp_width - 0.004 >= width:
+                continue
+            d = o.grasp_point() - self.ee_pos
+            if np.hypot(d[0], d[1]) < 0.07 and abs(d[2]) < 0.04:
+                self.failure_active = True
+                self.missed += 1
+                self.missed_bottle = key
+                self.emit("failure", what=f"{key}_grasp_missed")
+                self.mark_reasoning("failure", self.reasoning(failure=True))
+                return
+
     def update_task(self) -> None:
+        self._grasp_misses()
         h = self.held
         m = self.objects["machine"]
         if h is not None and h.key in ("oil", "liquid"):
@@ -167,6 +219,7 @@ class TomatoEggEnv(TabletopEnv):
                 and self._carry_steps >= self._slip_after
             ):
                 self.will_slip = False
+                self.missed_bottle = None
                 self.release(reason="slipped")
                 self.slipped += 1
                 self.failure_active = True
@@ -212,7 +265,12 @@ class TomatoEggEnv(TabletopEnv):
                 sc.support = "spoon"
 
     def task_info(self) -> dict:
-        return {"poured": list(self.poured), "slipped": self.slipped, "cooked": self.cooked_at is not None}
+        return {
+            "poured": list(self.poured),
+            "slipped": self.slipped,
+            "missed": self.missed,
+            "cooked": self.cooked_at is not None,
+        }
 
     # ------------------------------------------------------------------ words
     def scene(self, failure: bool = False) -> str:
@@ -236,12 +294,17 @@ class TomatoEggEnv(TabletopEnv):
         if not self.served:
             parts.append(f"The cooking machine is {side_phrase(self.objects['machine'].pos)}.")
         if failure:
-            parts.append(SLIPPED)
+            missed = self.missed_bottle
+            parts.append(f"But the gripper closed beside the {BOTTLE_NAMES[missed]}." if missed else SLIPPED)
         return " ".join(parts)
 
     def reasoning(self, failure: bool = False) -> ReasoningContent:
+        """R at a reasoning point; at a failure, the slip's or the missed grasp's (``missed_bottle``)."""
         todo = [p for p in self.plan if p not in self.done_steps]
-        nxt = RETRY if failure else (todo[0] if todo else "The task is complete.")
+        if failure and self.missed_bottle is not None:
+            nxt = f"Retry to grasp the {BOTTLE_NAMES[self.missed_bottle]}."
+        else:
+            nxt = RETRY if failure else (todo[0] if todo else "The task is complete.")
         return ReasoningContent(
             scene=self.scene(failure), plan=tuple(self.plan), history=tuple(self.done_steps), next_step=nxt
         )
