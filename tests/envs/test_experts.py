@@ -170,7 +170,7 @@ def test_tomato_egg_missed_bottle_grasps_are_retried_where_the_bottle_now_lies()
             nxt = next(e for e in d.events if e["type"] == "grasped" and e["frame"] > f["frame"])
             assert nxt["object"] == f["what"].split("_")[0]
         oil = [e for e in d.events if e["type"] == "grasped" and e["object"] == "oil"]
-        assert [g["firm"] for g in oil] == [False, True]  # a miss is retried as before, a slip firmly
+        assert [g["firm"] for g in oil] == [False, True]  # a miss retried loosely, a slip firmly
         points = [p for p in d.points if p["kind"] == "failure"]
         assert [p["frame"] for p in points] == [e["frame"] for e in fails]
         said = [(p["content"].scene.split(". ")[-1], p["content"].next_step) for p in points]

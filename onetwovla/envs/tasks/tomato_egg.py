@@ -161,7 +161,7 @@ class TomatoEggEnv(TabletopEnv):
             self.mark_reasoning("subtask", self.reasoning())
 
     def on_released(self, obj: SceneObject) -> None:
-        if obj.key in ("oil", "liquid"):
+        if obj.key in BOTTLES:
             step = PLAN[0] if obj.key == "oil" else PLAN[1]
             if obj.key in self.poured and step not in self.done_steps:
                 self.complete_step(step)
@@ -206,7 +206,7 @@ class TomatoEggEnv(TabletopEnv):
         self._grasp_misses()
         h = self.held
         m = self.objects["machine"]
-        if h is not None and h.key in ("oil", "liquid"):
+        if h is not None and h.key in BOTTLES:
             self._carry_steps += 1
             firm = self.width_target < 0.5 * h.grasp_width
             lifted = h.pos[2] - h.half[2] > 0.05

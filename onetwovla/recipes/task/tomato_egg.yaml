@@ -1,7 +1,7 @@
 # Tomato-Egg (paper Sec. 4.1-4.2): pour oil, tomato and egg, wait, scoop onto the plate; the oil
 # bottle slips in 30% of the demonstrations and must be regrasped firmly.
 # The trained policies' own failures here are lateral misses at the oil bottle (the gripper closes
-# 2.5-4.5 cm beside it and lifts), which the env counts as failures with their own reasoning point.
+# 2.6-4.5 cm beside it and lifts), which the env counts as failures with their own reasoning point.
 # +env.miss_prob=0.3 puts such misses into the demonstrations (the bottle slides as the gripper comes
 # down; "But the gripper closed beside the oil bottle.", then a regrasp where it lies now). It did not
 # help: OneTwoVLA 3/20 and 7/20 (training seeds 0, 1) against 6/20 and 3/20 without, flat 4/20 both
