@@ -195,6 +195,8 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/Hotpot-v0", retry_step="again")
     with pytest.raises(ValueError, match="TomatoEgg: miss_prob"):
         gym.make("onetwovla/TomatoEgg-v0", miss_prob=1.5)
+    with pytest.raises(ValueError, match="TomatoEgg: bottle_spread"):
+        gym.make("onetwovla/TomatoEgg-v0", bottle_spread=0.05)
     with pytest.raises(ValueError, match="recipe"):
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):

@@ -9,7 +9,7 @@ import pytest
 import onetwovla.envs  # noqa: F401
 from onetwovla.envs.rollout import run_expert
 from onetwovla.envs.tasks.hotpot import INGREDIENTS
-from onetwovla.envs.tasks.tomato_egg import RETRY
+from onetwovla.envs.tasks.tomato_egg import BOTTLES, RETRY
 
 SEEDS = {"Hotpot": 20, "Cocktail": 8, "TomatoEgg": 8, "GroundingSingle": 20, "GroundingOpenWorld": 20}
 
@@ -190,6 +190,27 @@ def test_tomato_egg_misses_without_injection_change_nothing():
     a = run_expert(gym.make("onetwovla/TomatoEgg-v0", **kw), seed=3)
     b = run_expert(gym.make("onetwovla/TomatoEgg-v0", miss_prob=0.0, **kw), seed=3)
     assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
+
+
+def test_tomato_egg_bottle_spread_widens_the_placements_and_the_expert_follows():
+    def bottles(env, seeds):
+        out = []
+        for s in seeds:
+            env.reset(seed=s)
+            u = env.unwrapped
+            out.append([u.objects[k].pos[:2].copy() for k in BOTTLES])
+        return np.asarray(out)  # (seeds, bottle, xy)
+
+    default = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False)
+    wide = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False, bottle_spread=0.04)
+    a, b = bottles(default, range(12)), bottles(wide, range(12))
+    # the same draws scaled about the mean places: the default episodes are those of 0.02
+    centre = np.array([[-0.06, 0.02], [-0.04, -0.12]])
+    np.testing.assert_allclose(b - centre, 2 * (a - centre), atol=1e-9)
+    assert np.abs(a - centre).max() <= 0.02 and 0.03 < np.abs(b - centre).max() <= 0.04
+    d = run_expert(wide, seed=5)
+    grasps = [e["object"] for e in d.events if e["type"] == "grasped"]
+    assert d.success and grasps[:2] == ["oil", "liquid"]
 
 
 def _close_at(env, offset, widths=(0.08,) * 3 + (0.0,) * 4):

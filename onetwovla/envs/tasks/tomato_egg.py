@@ -38,6 +38,7 @@ RETRY = "Retry to grasp the oil bottle with increased firmness."
 BOTTLES = ("oil", "liquid")
 BOTTLE_NAMES = {"oil": "oil bottle", "liquid": "tomato and egg liquid"}
 BOTTLE_SLIDE = 0.035  # m an injected miss moves the bottle (Hotpot's food slide)
+MAX_BOTTLE_SPREAD = 0.04  # m: the bottles' widest placement keeps 8 mm from each other and the machine
 MACHINE_HALF = (0.09, 0.09, 0.06)
 FOOD_Z = 0.07  # opaque food surface inside the machine
 RACK = (0.27, -0.24)
@@ -54,12 +55,18 @@ class TomatoEggEnv(TabletopEnv):
     task_id = "TomatoEgg"
     default_max_steps = 600
 
-    def __init__(self, slip_prob: float = 0.0, miss_prob: float = 0.0, **kwargs):
+    def __init__(self, slip_prob: float = 0.0, miss_prob: float = 0.0, bottle_spread: float = 0.02, **kwargs):
         for name, v in (("slip_prob", slip_prob), ("miss_prob", miss_prob)):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"TomatoEgg: {name} must lie in [0, 1], got {v}")
+        if not 0.0 <= bottle_spread <= MAX_BOTTLE_SPREAD:
+            raise ValueError(
+                f"TomatoEgg: bottle_spread must lie in [0, {MAX_BOTTLE_SPREAD}] m (wider, the bottles can "
+                f"touch each other or the machine), got {bottle_spread}"
+            )
         self.slip_prob = float(slip_prob)
         self.miss_prob = float(miss_prob)
+        self.bottle_spread = float(bottle_spread)
         super().__init__(**kwargs)
 
     def object_specs(self) -> list[ObjectSpec]:
@@ -111,8 +118,9 @@ class TomatoEggEnv(TabletopEnv):
     def reset_task(self, rng, options) -> None:
         j = lambda s=0.02: rng.uniform(-s, s)  # noqa: E731
         self.place("machine", (0.12 + j(), 0.24 + j(), MACHINE_HALF[2]))
-        self.place("oil", (-0.06 + j(), 0.02 + j(), self.objects["oil"].half[2]))
-        self.place("liquid", (-0.04 + j(), -0.12 + j(), self.objects["liquid"].half[2]))
+        b = self.bottle_spread  # the same draws at any spread: the default episodes stay as they were
+        self.place("oil", (-0.06 + j(b), 0.02 + j(b), self.objects["oil"].half[2]))
+        self.place("liquid", (-0.04 + j(b), -0.12 + j(b), self.objects["liquid"].half[2]))
         self.place("plate", (0.02 + j(), -0.30 + j(), 0.006))
         self.place("spoon", (RACK[0], RACK[1], SPOON_Z), support="rack")
         self.park("scramble")
