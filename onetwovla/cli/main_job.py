@@ -105,7 +105,9 @@ def _main(cfg: DictConfig) -> None:
         max_steps = int(gym.spec(env_id(task.name)).max_episode_steps)
         rounds = 1 if cfg.parallel else len(cfg.methods)
         step_s = timings["eval_step_s"]
-        reserve = eval_reserve_s(cfg.eval_reserve, step_s, cfg.eval.episodes, max_steps, rounds)
+        # every episode at its step limit at the probe's step; the reserve is eval_reserve times it
+        timings["eval_limit_s"] = eval_reserve_s(1.0, step_s, cfg.eval.episodes, max_steps, rounds)
+        reserve = timings["eval_reserve_s"] = cfg.eval_reserve * timings["eval_limit_s"]
         budget, floored = job_train_budget(
             cfg.train_minutes, cfg.job_minutes, time.perf_counter() - t_start, reserve
         )
@@ -184,10 +186,12 @@ def _main(cfg: DictConfig) -> None:
     if "eval_step_s" in timings:  # what the evaluation cost against its reserve's assumption
         steps = max(sum(r.steps for rs in episodes[m].values() for r in rs) for m in cfg.methods)
         per_step = timings["eval_s"] / max(1, steps * (1 if cfg.parallel else len(cfg.methods)))
+        took = timings["eval_s"] / max(1e-9, timings["eval_limit_s"])  # in the reserve's own terms
         print(
             f"evaluation: {steps} env steps per method, {1e3 * per_step:.1f} ms each, "
-            f"{per_step / timings['eval_step_s']:.1f}x the measured flat step (the reserve assumed "
-            f"{cfg.eval_reserve:g}x)"
+            f"{per_step / timings['eval_step_s']:.1f}x the measured flat step; {timings['eval_s']:.0f} s "
+            f"of its {timings['eval_reserve_s']:.0f} s reserve ({took:.2f}x every episode at its limit at "
+            f"the flat step, the reserve assumed {cfg.eval_reserve:g}x)"
         )
     print("report: " + ", ".join(str(p) for p in paths.values()))
     print("videos:\n  " + "\n  ".join(videos))

@@ -16,10 +16,11 @@ collect:
 train_minutes: 16                          # wall-time budget of each training run (both run at once), at most:
                                            # a fast machine trains what the job bound leaves, up to this
 job_minutes: 19                            # bound on the whole job (null: off): training gets what is left
-eval_reserve: 4.5                          # after collection, less an evaluation reserve: every episode run to
+eval_reserve: 3.0                          # after collection, less an evaluation reserve: every episode run to
                                            # its step limit, each step this many times the flat baseline's
                                            # evaluation step, measured here by two probes side by side
-                                           # (onetwovla.eval.probe; the evaluations cost 1.2-4.3x it)
+                                           # (onetwovla.eval.probe). In thirteen main jobs the evaluation
+                                           # took 1.2-2.4x what the limit costs at the probe's step
 probe_steps: 256                           # env steps per probe env: 64 read 7.8-13.0 ms on one VM, 256 read
                                            # 7.0-8.1 ms (its start-up spread over more steps; ~5 s longer)
 train_steps: null                          # a fixed step count instead (the same models on any machine)

@@ -87,6 +87,7 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
             "train_minutes=0.05",
             "job_minutes=0.01",
             "probe_steps=16",
+            "eval_reserve=2.5",
             f"train_overrides={TINY_TRAIN}",
             "eval.episodes=1",
             "eval.videos=0",
@@ -99,6 +100,13 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
     assert "training sized to 0.1 min each" in out and "too slow to keep the bound" in out
     # the reserve came from a flat evaluation step timed here, and the job compares the real one
     assert "a flat evaluation step measured here" in out and "x the measured flat step" in out
+    # the reserve is eval_reserve times every episode at the env's step limit at that step, and the
+    # job reports the evaluation's time in those terms
+    t = json.loads((tmp_path / "m" / "report" / "report.json").read_text())["timings_s"]
+    assert t["eval_limit_s"] == pytest.approx(t["eval_step_s"] * 1 * 400)
+    assert t["eval_reserve_s"] == pytest.approx(2.5 * t["eval_limit_s"])
+    took = t["eval_s"] / t["eval_limit_s"]
+    assert f"of its {t['eval_reserve_s']:.0f} s reserve ({took:.2f}x every episode at its limit" in out
     assert not (tmp_path / "m" / "probe").exists()
     for m in ("onetwovla", "flat"):
         s = json.loads((tmp_path / "m" / "hotpot" / m / "train_summary.json").read_text())
