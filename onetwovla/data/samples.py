@@ -39,7 +39,7 @@ from torchrl.data.replay_buffers.writers import RoundRobinWriter
 from onetwovla.data import keys
 from onetwovla.data.annotation import EpisodeAnnotation
 from onetwovla.data.storage import DemoDataset
-from onetwovla.data.supervision import SampleSpec, SupervisionConfig, sample_spec
+from onetwovla.data.supervision import Case, SampleSpec, SupervisionConfig, sample_spec
 from onetwovla.data.tokenizer import OneTwoTokenizer
 
 log = logging.getLogger(__name__)
@@ -307,6 +307,10 @@ class MixtureSampler(Sampler):
         self.rng.bit_generator.state = state_dict["rng"]
 
 
+_WAITING_CASES = np.array([Case.ACT_STALE, Case.INTERVENTION_BEFORE], np.int64)
+"""Cases acting on the R in force before a reasoning interval: their chunks are the wait's own."""
+
+
 @dataclass(frozen=True)
 class SampleConfig:
     """How batches are built."""
@@ -340,6 +344,17 @@ class SampleConfig:
     and regrasp, up to the next reasoning interval) are drawn this many times as often. Needs
     annotations that record each reasoning interval's ``event`` (the simulator's collection and
     ``onetwovla-annotate`` write it)."""
+    act_after_reasoning: bool = False
+    """The action chunk of a frame inside a reasoning interval (not the episode's last) starts at
+    the interval's end when the sample acts on the reasoning of that interval (or on none, the
+    baselines): the actions the robot takes once it has reasoned, not the still frames it waits
+    through while it does (the paper's robot stands still while it reasons, and so do the
+    scripted experts, ``PAUSE`` frames). Samples that act on the stale R (``ACT_STALE``,
+    ``INTERVENTION_BEFORE``) keep their own chunk: not yet reasoned, the robot waits. The
+    observations of a wait's frames are alike, so chunks that start at different points of it
+    teach an average of the first move, spread over the chunk; where the first move is short and
+    lateral (TomatoEgg's oil bottle, below the start pose) it comes out a fraction of what is
+    needed. ``False``: each frame's own next actions, as the authors sample."""
     seed: int = 0
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
 
@@ -404,6 +419,7 @@ class TrainingSampler:
         ep_end = np.zeros(n_total, np.int64)
         ep_key = np.zeros(n_total, np.int64)  # index into self._episodes
         frame = np.zeros(n_total, np.int64)
+        act_from = np.arange(n_total, dtype=np.int64)  # the row each frame's action chunk starts at
         self._episodes: list[tuple[int, EpisodeAnnotation]] = []  # (source index, annotation)
         robot_rows, vl_rows, robot_w = [], [], []
         offset = 0
@@ -417,6 +433,10 @@ class TrainingSampler:
                 (vl_rows if ann.vision_language else robot_rows).append(np.arange(g0, g1))
                 if not ann.vision_language:
                     robot_w.append(_frame_weights(ann, cfg.reasoning_frame_weight, cfg.failure_frame_weight))
+                    if cfg.act_after_reasoning:
+                        for iv in ann.intervals:
+                            if iv.is_reasoning and iv.end < e - s:
+                                act_from[g0 + iv.start : g0 + iv.end] = g0 + iv.end
             if cfg.failure_frame_weight != 1 and src.proprio is not None:
                 robot_anns = [a for a in src.annotations if not a.vision_language]
                 if robot_anns and not any(a.has_events for a in robot_anns):
@@ -428,6 +448,7 @@ class TrainingSampler:
                     )
             offset += len(src)
         self._ep_start, self._ep_end, self._ep_key, self._frame = ep_start, ep_end, ep_key, frame
+        self._act_from = act_from
         robot_idx = np.concatenate(robot_rows) if robot_rows else np.zeros(0, np.int64)
         weighted = cfg.reasoning_frame_weight != 1 or cfg.failure_frame_weight != 1
         robot_weights = np.concatenate(robot_w) if robot_w and weighted else None
@@ -590,8 +611,10 @@ class TrainingSampler:
         # state history: rows t - offset, clamped to [floor, t]
         offsets = np.asarray(cfg.state_offsets, np.int64)
         hist = np.maximum(rows[:, None] - offsets[None, :], floor_rows[:, None])  # (B, T_s)
-        # action chunk: rows t .. t+H-1, padded with the last action past the episode end
-        steps = rows[:, None] + np.arange(h)[None, :]  # (B, H_a)
+        # action chunk: rows t .. t+H-1 (from the interval's end with act_after_reasoning), padded
+        # with the last action past the episode end
+        first = np.where(np.isin(case, _WAITING_CASES), rows, self._act_from[rows])
+        steps = first[:, None] + np.arange(h)[None, :]  # (B, H_a)
         is_pad = steps >= ends[:, None]
         steps = np.minimum(steps, ends[:, None] - 1)
         steps[frozen] = rows[frozen, None]

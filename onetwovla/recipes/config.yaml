@@ -30,6 +30,7 @@ sample:                                    # onetwovla.data.samples.SampleConfig
   context_plan: true                       # false: the prefix's R without its plan (history, next step, dialogue)
   reasoning_frame_weight: 1.0              # >1: frames of reasoning intervals drawn that many times as often
   failure_frame_weight: 1.0                # >1: the acting frames after a failure's reasoning (the retry) likewise
+  act_after_reasoning: false               # true: a reasoning interval's still frames learn the chunk from its end
 
 train:                                     # onetwovla.train.TrainConfig (CPU-sized; authors: TrainConfig.authors())
   steps: 3000

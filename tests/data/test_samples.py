@@ -297,6 +297,37 @@ def test_reasoning_frames_are_drawn_with_their_weight(tok, robot_source, weight)
     assert 0 < n_reason < n_all and abs(share - expected) < 4 * sd, (share, expected)
 
 
+def test_act_after_reasoning_starts_the_chunks_of_reasoning_frames_at_the_interval_end(tok, robot_source):
+    """Frames inside a reasoning interval (not the episode's last) that act on its reasoning get the
+    chunk from the interval's end; those acting on the stale R, every other frame and frozen chunks
+    keep their own."""
+    s = TrainingSampler([robot_source], tok, SampleConfig(action_horizon=8, seed=2, act_after_reasoning=True))
+    shifted = kept = 0
+    for b in (s.sample(256) for _ in range(4)):
+        for i in range(256):
+            ep, t = int(b[keys.EPISODE][i]), int(b[keys.FRAME][i])
+            n = ANNS[ep].num_frames
+            _, iv = ANNS[ep].interval_at(t)
+            waits = int(b[keys.CASE][i]) in (Case.ACT_STALE, Case.INTERVENTION_BEFORE)
+            start = iv.end if iv.is_reasoning and iv.end < n and not waits else t
+            a = b[keys.ACTION][i, :, 0].tolist()
+            pad = b[keys.ACTION_IS_PAD][i].tolist()
+            if bool(b[keys.ACTION_FROZEN][i]):
+                assert a == [1000 * ep + t] * 8
+                continue
+            assert a == [1000 * ep + min(start + k, n - 1) for k in range(8)], (ep, t, iv)
+            assert pad == [start + k >= n for k in range(8)]
+            shifted += start != t
+            kept += iv.is_reasoning and waits
+    assert shifted > 0 and kept > 0
+    # off (the default): the frame's own next actions, inside reasoning intervals too
+    b = TrainingSampler([robot_source], tok, SampleConfig(action_horizon=8, seed=2)).sample(256)
+    for i in range(256):
+        ep, t = int(b[keys.EPISODE][i]), int(b[keys.FRAME][i])
+        if not bool(b[keys.ACTION_FROZEN][i]):
+            assert int(b[keys.ACTION][i, 0, 0]) == 1000 * ep + t
+
+
 def test_reasoning_frame_weight_must_be_positive():
     with pytest.raises(ValueError, match="reasoning_frame_weight"):
         SampleConfig(reasoning_frame_weight=0.0)
