@@ -213,3 +213,30 @@ def test_teacher_forced_horizontal_reach_is_the_share_of_the_experts_move():
     assert horizontal_reach(np.zeros(3), expert) == 0.0
     # the expert stays within 1 cm horizontally (a descent): no ratio
     assert np.isnan(horizontal_reach(np.array([0.02, 0.0, 0.0]), np.array([0.005, 0.005, -0.03])))
+
+
+def test_first_move_records_the_offset_and_the_move_at_its_frame_and_ends_there():
+    import gymnasium as gym
+    from first_move import FirstMove
+
+    import onetwovla.envs  # noqa: F401
+    from onetwovla.envs.experts import make_expert
+
+    env = FirstMove(gym.make("onetwovla/TomatoEgg-v0", render_cameras=False), "oil", 12)
+    obs, _ = env.reset(seed=4)
+    u = env.unwrapped
+    start, target = u.ee_pos[:2].copy(), u.objects["oil"].grasp_point()[:2].copy()
+    expert = make_expert(env, seed=4)
+    truncated, steps = False, 0
+    while not truncated:
+        obs, _, _, truncated, _ = env.step(expert.act(obs))
+        steps += 1
+    assert steps == 12 and u.frame == 12
+    offset, moved = env.record
+    np.testing.assert_allclose(offset, target - start)
+    np.testing.assert_allclose(moved, u.ee_pos[:2] - start)
+    # the expert goes where the bottle is: within its grasp noise of the grasp point by step 12
+    assert np.linalg.norm(offset - moved) < 0.015 < np.linalg.norm(offset)
+    bad = FirstMove(gym.make("onetwovla/TomatoEgg-v0", render_cameras=False), "teapot", 12)
+    with pytest.raises(ValueError, match="TomatoEgg: no object 'teapot'"):
+        bad.reset(seed=0)
