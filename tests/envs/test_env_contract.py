@@ -197,6 +197,9 @@ def test_bad_constructor_arguments():
         gym.make("onetwovla/TomatoEgg-v0", miss_prob=1.5)
     with pytest.raises(ValueError, match="TomatoEgg: bottle_spread"):
         gym.make("onetwovla/TomatoEgg-v0", bottle_spread=0.05)
+    for place in ((0.0, 0.05), (-0.15, -0.05), (-0.15,)):
+        with pytest.raises(ValueError, match="TomatoEgg: oil_place"):
+            gym.make("onetwovla/TomatoEgg-v0", oil_place=place)
     with pytest.raises(ValueError, match="recipe"):
         gym.make("onetwovla/Cocktail-v0", recipe="Martini")
     with pytest.raises(ValueError, match="num_objects"):

@@ -211,6 +211,12 @@ def test_tomato_egg_bottle_spread_widens_the_placements_and_the_expert_follows()
     d = run_expert(wide, seed=5)
     grasps = [e["object"] for e in d.events if e["type"] == "grasped"]
     assert d.success and grasps[:2] == ["oil", "liquid"]
+    # oil_place moves the oil bottle's mean place only, with the same draws
+    far = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False, oil_place=(-0.15, 0.08))
+    c = bottles(far, range(12))
+    np.testing.assert_allclose(c[:, 0] - [-0.15, 0.08], a[:, 0] - centre[0], atol=1e-9)
+    np.testing.assert_allclose(c[:, 1], a[:, 1], atol=1e-9)
+    assert run_expert(far, seed=5).success
 
 
 def _close_at(env, offset, widths=(0.08,) * 3 + (0.0,) * 4):

@@ -14,7 +14,12 @@ Switches:
   closes beside it. A grasp that closes past a bottle's width beside it with nothing held is a
   failure whether injected or not (a policy's lateral miss is one), each with its own reasoning
   point ("But the gripper closed beside the oil bottle.", next step "Retry to grasp the oil
-  bottle."); the expert retries where the bottle lies now.
+  bottle."); the expert retries where the bottle lies now;
+* ``bottle_spread``: how far (m, per axis, uniform) each bottle may sit from its mean place, 0.02
+  by default (as the machine and the plate), at most ``MAX_BOTTLE_SPREAD``; the draws are the
+  same at any spread, so the default episodes are those of 0.02;
+* ``oil_place``: the oil bottle's mean place (x, y), ``OIL_PLACE`` by default: 2-6 cm across from
+  the start pose, so the first approach is one or two steps across and a descent.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ RETRY = "Retry to grasp the oil bottle with increased firmness."
 BOTTLES = ("oil", "liquid")
 BOTTLE_NAMES = {"oil": "oil bottle", "liquid": "tomato and egg liquid"}
 BOTTLE_SLIDE = 0.035  # m an injected miss moves the bottle (Hotpot's food slide)
+OIL_PLACE = (-0.06, 0.02)  # the oil bottle's mean place (x, y), m
 MAX_BOTTLE_SPREAD = 0.04  # m: the bottles' widest placement keeps 8 mm from each other and the machine
 MACHINE_HALF = (0.09, 0.09, 0.06)
 FOOD_Z = 0.07  # opaque food surface inside the machine
@@ -55,7 +61,14 @@ class TomatoEggEnv(TabletopEnv):
     task_id = "TomatoEgg"
     default_max_steps = 600
 
-    def __init__(self, slip_prob: float = 0.0, miss_prob: float = 0.0, bottle_spread: float = 0.02, **kwargs):
+    def __init__(
+        self,
+        slip_prob: float = 0.0,
+        miss_prob: float = 0.0,
+        bottle_spread: float = 0.02,
+        oil_place: tuple[float, float] = OIL_PLACE,
+        **kwargs,
+    ):
         for name, v in (("slip_prob", slip_prob), ("miss_prob", miss_prob)):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"TomatoEgg: {name} must lie in [0, 1], got {v}")
@@ -67,6 +80,13 @@ class TomatoEggEnv(TabletopEnv):
         self.slip_prob = float(slip_prob)
         self.miss_prob = float(miss_prob)
         self.bottle_spread = float(bottle_spread)
+        place = tuple(float(v) for v in oil_place)
+        if len(place) != 2 or not (-0.25 <= place[0] <= -0.06 and 0.02 <= place[1] <= 0.12):
+            raise ValueError(
+                f"TomatoEgg: oil_place must be (x, y) with x in [-0.25, -0.06] and y in [0.02, 0.12] m (at "
+                f"the widest spread 8 mm clear of the machine and the liquid), got {oil_place}"
+            )
+        self.oil_place = place
         super().__init__(**kwargs)
 
     def object_specs(self) -> list[ObjectSpec]:
@@ -119,7 +139,8 @@ class TomatoEggEnv(TabletopEnv):
         j = lambda s=0.02: rng.uniform(-s, s)  # noqa: E731
         self.place("machine", (0.12 + j(), 0.24 + j(), MACHINE_HALF[2]))
         b = self.bottle_spread  # the same draws at any spread: the default episodes stay as they were
-        self.place("oil", (-0.06 + j(b), 0.02 + j(b), self.objects["oil"].half[2]))
+        ox, oy = self.oil_place
+        self.place("oil", (ox + j(b), oy + j(b), self.objects["oil"].half[2]))
         self.place("liquid", (-0.04 + j(b), -0.12 + j(b), self.objects["liquid"].half[2]))
         self.place("plate", (0.02 + j(), -0.30 + j(), 0.006))
         self.place("spoon", (RACK[0], RACK[1], SPOON_Z), support="rack")
