@@ -5,7 +5,9 @@ Closed loop, the evaluator's path: each held-out episode runs with the policy ac
 control step ``--frame`` (then it is cut short). Per run: the median horizontal offset from the
 start pose to the object's grasp point, the median horizontal distance travelled, the gain (the
 least-squares factor ``g`` of ``moved ~ g * offset``: 1 when the policy goes where the object is,
-0 when it ignores it), and how far across from the grasp point the gripper is at ``--frame``
+0 when it stays), the tracking (the same factor for both taken about their means over the
+episodes: 1 when the move follows the object from episode to episode, 0 when it is one mean move
+whatever the placement), and how far across from the grasp point the gripper is at ``--frame``
 (median, and how many within the gripper's 2.2 cm capture range).
 
     MUJOCO_GL=egl python benchmarks/first_move.py RUN [RUN ...] [--task TomatoEgg] [--object oil]
@@ -126,6 +128,8 @@ def main() -> None:
         torch.manual_seed(args.seed)
         offset, moved = first_moves(run, method, args.task, args.object, args.frame, seeds, env)
         gain = float((offset * moved).sum() / max(1e-12, (offset * offset).sum()))
+        do, dm = offset - offset.mean(0), moved - moved.mean(0)
+        tracking = float((do * dm).sum() / max(1e-12, (do * do).sum()))
         left = np.linalg.norm(offset - moved, axis=1)
         rows.append(
             [
@@ -135,6 +139,7 @@ def main() -> None:
                 f"{100 * np.median(np.linalg.norm(offset, axis=1)):.1f}",
                 f"{100 * np.median(np.linalg.norm(moved, axis=1)):.1f}",
                 f"{gain:.2f}",
+                f"{tracking:.2f}",
                 f"{100 * np.median(left):.1f}",
                 f"{int((left < CAPTURE_M).sum())}/{len(left)}",
             ]
@@ -147,6 +152,7 @@ def main() -> None:
             "offset to the grasp point (cm, median)",
             "moved across (cm, median)",
             "gain",
+            "tracking",
             f"left across at step {args.frame} (cm, median)",
             "within 2.2 cm",
         ],
