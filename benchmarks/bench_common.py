@@ -151,13 +151,22 @@ class Report:
 
 
 def env_kwargs(items: Sequence[str]) -> dict:
-    """Env constructor arguments from repeated ``--env key=value`` options (ints and floats cast)."""
+    """Env constructor arguments from repeated ``--env key=value`` options (ints and floats cast,
+    ``[...]`` read as a JSON list)."""
     out: dict = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ValueError(f"--env {item!r}: expected key=value")
         value: object = text
+        if text.startswith("["):  # a list: key=[-0.15,0.08]
+            import json
+
+            try:
+                out[key] = json.loads(text)
+                continue
+            except ValueError as e:
+                raise ValueError(f"--env {item!r}: not a JSON list ({e})") from e
         for cast in (int, float):
             try:
                 value = cast(text)

@@ -520,7 +520,8 @@ class TrainingSampler:
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
         """Normalisation statistics over the robot frames of all sources (recomputed, not averaged):
-        proprio, actions and, with object rows, the feature columns of the visible rows."""
+        proprio, actions and, with object rows, the feature columns of the visible rows (and per
+        category: ``category_ids`` with their ``category_mean`` / ``category_std`` rows)."""
         robot = [s for s in self.sources if s.proprio is not None and len(_robot_rows(s))]
         if not robot:
             raise ValueError("no robot frames: no statistics")
@@ -532,9 +533,23 @@ class TrainingSampler:
         ]
         if rows:
             rows = np.concatenate(rows)
-            rows = rows[rows[:, keys.OBJ_VISIBLE] > 0.5, keys.OBJ_FEATURES :]  # visible rows only
+            rows = rows[rows[:, keys.OBJ_VISIBLE] > 0.5]  # visible rows only
             if len(rows):
-                out[keys.OBJECTS] = compute_stats(rows)
+                feats = rows[:, keys.OBJ_FEATURES :]
+                out[keys.OBJECTS] = compute_stats(feats)
+                cats = np.rint(rows[:, keys.OBJ_CATEGORY]).astype(np.int64)
+                ids = np.unique(cats[cats > 0])
+                out[keys.OBJECTS]["category_ids"] = ids
+                out[keys.OBJECTS]["category_mean"] = (
+                    np.stack([feats[cats == c].astype(np.float64).mean(0) for c in ids]).astype(np.float32)
+                    if len(ids)
+                    else np.zeros((0, feats.shape[1]), np.float32)
+                )
+                out[keys.OBJECTS]["category_std"] = (
+                    np.stack([feats[cats == c].astype(np.float64).std(0) for c in ids]).astype(np.float32)
+                    if len(ids)
+                    else np.zeros((0, feats.shape[1]), np.float32)
+                )
         return out
 
     def stats_tensors(self) -> dict[str, dict[str, torch.Tensor]]:

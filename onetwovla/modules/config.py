@@ -173,6 +173,11 @@ class OneTwoVLAConfig:
     normalised value is set to 0 before encoding. For columns measured from the gripper (the
     env's ``held`` and ``grasp_dx/dy/dz``), which are stale in a snapshot taken before the gripper
     moved and otherwise read like the current row's."""
+    object_category_norm: bool = False
+    """Object tokens also read their features standardised per category (``ObjectEncoder``'s
+    ``category_norm``; the stats come from the training data's visible rows, ``keys.OBJECTS``'s
+    ``category_ids`` / ``category_mean`` / ``category_std`` in ``set_normalization``). Off by
+    default."""
     category_tokens: tuple[tuple[int, ...], ...] = ()
     """Token ids of each object category's name, category ids 1..``num_object_categories`` in
     order (``()``: off; an empty name embeds to zero). When set, an object token carries the mean

@@ -159,6 +159,7 @@ class OneTwoVLA(nn.Module):
                 b.width,
                 config.reference_blank_columns,
                 config.category_tokens,
+                config.object_category_norm,
             )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
@@ -211,6 +212,16 @@ class OneTwoVLA(nn.Module):
                 if field not in obj:
                     raise KeyError(f"normalisation stats for {keys.OBJECTS!r} lack {field!r}")
             self.objects.set_normalization(obj["mean"], obj["std"])
+            if self.config.object_category_norm:
+                for field in ("category_ids", "category_mean", "category_std"):
+                    if field not in obj:
+                        raise KeyError(
+                            f"object_category_norm: normalisation stats for {keys.OBJECTS!r} lack {field!r} "
+                            "(TrainingSampler.stats() gives them)"
+                        )
+                self.objects.set_category_normalization(
+                    obj["category_ids"], obj["category_mean"], obj["category_std"]
+                )
         for key, prefix, dim in (
             (keys.STATE, "state", self.config.state_dim),
             (keys.ACTION, "action", self.config.action_dim),

@@ -9,6 +9,12 @@ data (``set_normalization``; identity until set), as proprio and actions are: ra
 metres vary by a few centimetres between scenes, too little signal for a linear projection to
 read at grasping precision within a short training run.
 
+With ``category_norm`` (``OneTwoVLAConfig.object_category_norm``) a token also carries
+``category_proj`` of the features standardised per category (each object's own mean/std over the
+visible rows of the training data, ``set_category_normalization``): an object placed within a
+few centimetres of one spot (TomatoEgg's bottles) varies by a tenth of a column's spread across
+all objects, and by about one of its own.
+
 With ``category_tokens`` (``OneTwoVLAConfig.category_tokens``) the category part of a token is the
 mean of the category name's token embeddings, passed in by the model from its text embedding table
 (``forward(..., name_embed=...)``), instead of ``category_embed[id]``.
@@ -32,6 +38,7 @@ class ObjectEncoder(nn.Module):
         width: int,
         reference_blank: tuple[int, ...] = (),
         category_tokens: Sequence[Sequence[int]] = (),
+        category_norm: bool = False,
     ) -> None:
         super().__init__()
         self.num_categories = num_categories
@@ -54,6 +61,11 @@ class ObjectEncoder(nn.Module):
         n = object_dim - keys.OBJ_FEATURES
         self.register_buffer("feature_mean", torch.zeros(n))
         self.register_buffer("feature_std", torch.ones(n))
+        self.category_norm = bool(category_norm)
+        if self.category_norm:  # saved with the weights; identity until set
+            self.register_buffer("category_mean", torch.zeros(num_categories + 1, n))
+            self.register_buffer("category_std", torch.ones(num_categories + 1, n))
+            self.category_proj = nn.Linear(n, width)
         keep = torch.ones(n)
         keep[[i - keys.OBJ_FEATURES for i in reference_blank]] = 0.0
         # not saved: it follows the config (OneTwoVLAConfig.reference_blank_columns)
@@ -75,6 +87,35 @@ class ObjectEncoder(nn.Module):
             raise ValueError("object feature std must be >= 0")
         self.feature_mean.copy_(mean)
         self.feature_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
+
+    @torch.no_grad()
+    def set_category_normalization(self, ids, mean, std) -> None:
+        """Per-category mean/std of the feature columns for the category ``ids`` given (one row of
+        ``object_dim - OBJ_FEATURES`` values each); other categories keep theirs (identity until
+        set). A std below 1e-6 becomes 1 (shift only)."""
+        if not self.category_norm:
+            raise RuntimeError("this ObjectEncoder has no category_norm")
+        n = self.feature_mean.numel()
+        ids = torch.as_tensor(ids, dtype=torch.long).reshape(-1)
+        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(len(ids), -1)
+        std = torch.as_tensor(std, dtype=torch.float32).reshape(len(ids), -1)
+        if mean.shape[1] != n or std.shape[1] != n:
+            raise ValueError(f"per-category object normalisation needs {n} values per category")
+        if bool(((ids < 0) | (ids > self.num_categories)).any()):
+            raise ValueError(f"category ids must lie in [0, {self.num_categories}], got {ids.tolist()}")
+        if bool((std < 0).any()):
+            raise ValueError("object feature std must be >= 0")
+        self.category_mean[ids] = mean
+        self.category_std[ids] = torch.where(std < 1e-6, torch.ones_like(std), std)
+
+    def category_features(self, rows: Tensor, frame: int) -> Tensor:
+        """(B, K, D_obj) rows -> (B, K, n) features standardised by their own category's stats
+        (zero where hidden or empty, and in the blanked reference columns)."""
+        cat = rows[..., keys.OBJ_CATEGORY].round().long().clamp(0, self.num_categories)
+        visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).to(rows.dtype)
+        z = (rows[..., keys.OBJ_FEATURES :] - self.category_mean[cat]) / self.category_std[cat]
+        z = z * visible[..., None]
+        return z * self.reference_keep if frame == 1 else z
 
     def name_embeddings(self, embed: Callable[[Tensor], Tensor]) -> Tensor:
         """(C + 1, W): each category name's mean token embedding under ``embed`` (token ids -> vectors,
@@ -115,5 +156,7 @@ class ObjectEncoder(nn.Module):
         else:
             category = self.category_embed(cat)
         tokens = category + self.visible_embed(visible) + self.feature_proj(feats)
+        if self.category_norm:
+            tokens = tokens + self.category_proj(self.category_features(rows, frame))
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

@@ -169,6 +169,9 @@ def test_env_kwargs_casts_numbers_and_names_a_bad_option():
     }
     with pytest.raises(ValueError, match="food_miss_prob"):
         env_kwargs(["food_miss_prob"])
+    assert env_kwargs(["oil_place=[-0.15,0.08]"]) == {"oil_place": [-0.15, 0.08]}
+    with pytest.raises(ValueError, match="oil_place.*JSON"):
+        env_kwargs(["oil_place=[-0.15,"])
 
 
 def test_reference_sensitivity_moves_only_the_chosen_visible_rows():

@@ -258,6 +258,14 @@ def test_stats(tok, robot_source, vl_source):
         vis = rows[rows[:, keys.OBJ_VISIBLE] > 0.5, keys.OBJ_FEATURES :]
         np.testing.assert_allclose(st[keys.OBJECTS]["mean"], vis.mean(0), rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(st[keys.OBJECTS]["std"], vis.std(0), rtol=1e-5, atol=1e-6)
+        # and per category (object_category_norm)
+        seen = rows[rows[:, keys.OBJ_VISIBLE] > 0.5]
+        cats = np.rint(seen[:, keys.OBJ_CATEGORY]).astype(int)
+        assert st[keys.OBJECTS]["category_ids"].tolist() == sorted(set(cats.tolist()) - {0})
+        for i, c in enumerate(st[keys.OBJECTS]["category_ids"]):
+            f = seen[cats == c, keys.OBJ_FEATURES :]
+            np.testing.assert_allclose(st[keys.OBJECTS]["category_mean"][i], f.mean(0), rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(st[keys.OBJECTS]["category_std"][i], f.std(0), rtol=1e-5, atol=1e-6)
     back = stats_from_json(stats_to_json(st))
     for k in st:
         for name in st[k]:

@@ -136,6 +136,50 @@ def test_object_features_are_standardised_and_optional_in_checkpoints(tmp_path):
     torch.testing.assert_close(old.objects.feature_std, torch.ones(n))
 
 
+def test_object_category_norm_adds_the_features_standardised_per_category(tmp_path):
+    """With ``object_category_norm`` a token adds ``category_proj`` of its features standardised by
+    its own category's stats (set per category id; others stay identity); the stats are saved."""
+    cfg = OneTwoVLAConfig.tiny(obs_mode="objects", object_category_norm=True)
+    model = OneTwoVLA(cfg)
+    n = cfg.object_dim - keys.OBJ_FEATURES
+    stats = {
+        "mean": torch.zeros(n),
+        "std": torch.ones(n),
+        "category_ids": torch.tensor([2]),
+        "category_mean": torch.full((1, n), 0.3),
+        "category_std": torch.full((1, n), 0.02),
+    }
+    model.set_normalization({keys.OBJECTS: stats})
+    enc = model.objects
+    rows = torch.zeros(1, 3, cfg.object_dim)
+    rows[0, :, keys.OBJ_VISIBLE] = 1.0
+    rows[0, 0, keys.OBJ_CATEGORY] = 2.0
+    rows[0, 1, keys.OBJ_CATEGORY] = 1.0  # stats never set: identity
+    rows[0, 2, keys.OBJ_CATEGORY] = 2.0
+    rows[0, 2, keys.OBJ_VISIBLE] = 0.0  # hidden: zero
+    rows[0, :, keys.OBJ_FEATURES :] = 0.32
+    z = enc.category_features(rows, 0)
+    torch.testing.assert_close(z[0, 0], torch.full((n,), 1.0))
+    torch.testing.assert_close(z[0, 1], torch.full((n,), 0.32))
+    torch.testing.assert_close(z[0, 2], torch.zeros(n))
+    plain = OneTwoVLA(OneTwoVLAConfig.tiny(obs_mode="objects"))
+    plain.objects.load_state_dict(
+        {
+            k: v
+            for k, v in enc.state_dict().items()
+            if not k.startswith(("category_mean", "category_std", "category_proj"))
+        }
+    )
+    tokens, _ = enc(rows, 0)
+    ref, _ = plain.objects(rows, 0)
+    torch.testing.assert_close(tokens, ref + enc.category_proj(z))
+    with pytest.raises(KeyError, match="category_ids"):
+        model.set_normalization({keys.OBJECTS: {"mean": torch.zeros(n), "std": torch.ones(n)}})
+    model.save_pretrained(tmp_path / "m")
+    loaded = OneTwoVLA.from_pretrained(tmp_path / "m").objects
+    torch.testing.assert_close(loaded.category_std, enc.category_std)
+
+
 def test_named_categories_embed_through_the_text_table(tmp_path):
     """With ``category_tokens`` an object token's category part is its name's mean token embedding
     (the prefix text's, scaled as Gemma scales it): a loss on object tokens trains the name's text
