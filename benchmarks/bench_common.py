@@ -150,6 +150,17 @@ class Report:
         return path
 
 
+def add_episode_args(p) -> None:
+    """The options every policy-episode benchmark shares: ``--env key=value`` (repeatable),
+    ``--seed-base`` (the first held-out seed), ``--seed`` (the torch seed of the flow noise, per
+    run), ``--threads`` and ``--out-dir``."""
+    p.add_argument("--env", action="append", default=[], help="env constructor argument key=value")
+    p.add_argument("--seed-base", type=int, default=1_000_000)
+    p.add_argument("--seed", type=int, default=0, help="torch seed of the flow noise, per run")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+
+
 def env_kwargs(items: Sequence[str]) -> dict:
     """Env constructor arguments from repeated ``--env key=value`` options (ints and floats cast,
     ``[...]`` read as a JSON list)."""

@@ -35,8 +35,8 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
-    RESULTS_DIR,
     Report,
+    add_episode_args,
     env_kwargs,
     header_lines,
     load_policy,
@@ -97,11 +97,7 @@ def main() -> None:
     p.add_argument("runs", nargs="+", help="OneTwoVLA run or checkpoint folders")
     p.add_argument("--task", default="Hotpot")
     p.add_argument("--episodes", type=int, default=6)
-    p.add_argument("--env", action="append", default=[], help="env constructor argument key=value")
-    p.add_argument("--seed-base", type=int, default=1_000_000)
-    p.add_argument("--seed", type=int, default=0, help="torch seed of the flow noise, per run")
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    add_episode_args(p)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     try:

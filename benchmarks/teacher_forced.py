@@ -43,8 +43,8 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
-    RESULTS_DIR,
     Report,
+    add_episode_args,
     env_kwargs,
     header_lines,
     labelled_runs,
@@ -128,13 +128,9 @@ def main() -> None:
     p.add_argument("runs", nargs="+", help="method=path (run or checkpoint folder)")
     p.add_argument("--task", default="Hotpot")
     p.add_argument("--episodes", type=int, default=4)
-    p.add_argument("--seed-base", type=int, default=1_000_000)
-    p.add_argument("--env", action="append", default=[], help="env constructor key=value")
     p.add_argument("--position-shift", type=int, default=0)
     p.add_argument("--reasoner", default=None, help="System Two's run folder for dual_system=RUN")
-    p.add_argument("--seed", type=int, default=0, help="torch seed of the flow noise, per run")
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    add_episode_args(p)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]

@@ -540,15 +540,13 @@ class TrainingSampler:
                 cats = np.rint(rows[:, keys.OBJ_CATEGORY]).astype(np.int64)
                 ids = np.unique(cats[cats > 0])
                 out[keys.OBJECTS]["category_ids"] = ids
-                out[keys.OBJECTS]["category_mean"] = (
-                    np.stack([feats[cats == c].astype(np.float64).mean(0) for c in ids]).astype(np.float32)
-                    if len(ids)
-                    else np.zeros((0, feats.shape[1]), np.float32)
-                )
-                out[keys.OBJECTS]["category_std"] = (
-                    np.stack([feats[cats == c].astype(np.float64).std(0) for c in ids]).astype(np.float32)
-                    if len(ids)
-                    else np.zeros((0, feats.shape[1]), np.float32)
+                groups = [feats[cats == c].astype(np.float64) for c in ids]
+                n = feats.shape[1]
+                out[keys.OBJECTS]["category_mean"] = np.array(
+                    [g.mean(0) for g in groups], np.float32
+                ).reshape(-1, n)
+                out[keys.OBJECTS]["category_std"] = np.array([g.std(0) for g in groups], np.float32).reshape(
+                    -1, n
                 )
         return out
 

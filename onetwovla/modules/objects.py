@@ -108,14 +108,17 @@ class ObjectEncoder(nn.Module):
         self.category_mean[ids] = mean
         self.category_std[ids] = torch.where(std < 1e-6, torch.ones_like(std), std)
 
-    def category_features(self, rows: Tensor, frame: int) -> Tensor:
-        """(B, K, D_obj) rows -> (B, K, n) features standardised by their own category's stats
-        (zero where hidden or empty, and in the blanked reference columns)."""
-        cat = rows[..., keys.OBJ_CATEGORY].round().long().clamp(0, self.num_categories)
-        visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).to(rows.dtype)
-        z = (rows[..., keys.OBJ_FEATURES :] - self.category_mean[cat]) / self.category_std[cat]
-        z = z * visible[..., None]
+    def _standardised(self, rows: Tensor, frame: int, mean: Tensor, std: Tensor) -> Tensor:
+        """The feature columns of ``rows`` as ``(x - mean) / std``, zero where hidden or empty and
+        in the columns blanked in the reference rows (``frame == 1``)."""
+        visible = rows[..., keys.OBJ_VISIBLE] > 0.5
+        z = (rows[..., keys.OBJ_FEATURES :] - mean) / std * visible[..., None]
         return z * self.reference_keep if frame == 1 else z
+
+    def category_features(self, rows: Tensor, frame: int) -> Tensor:
+        """(B, K, D_obj) rows -> (B, K, n) features standardised by their own category's stats."""
+        cat = rows[..., keys.OBJ_CATEGORY].round().long().clamp(0, self.num_categories)
+        return self._standardised(rows, frame, self.category_mean[cat], self.category_std[cat])
 
     def name_embeddings(self, embed: Callable[[Tensor], Tensor]) -> Tensor:
         """(C + 1, W): each category name's mean token embedding under ``embed`` (token ids -> vectors,
@@ -145,10 +148,7 @@ class ObjectEncoder(nn.Module):
                 f"[0, {self.num_categories}], got e.g. {cat_f[bad][0].item()}"
             )
         visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).long()
-        feats = (rows[..., keys.OBJ_FEATURES :] - self.feature_mean) / self.feature_std
-        feats = feats * visible[..., None]  # hidden rows carry no features
-        if frame == 1:
-            feats = feats * self.reference_keep  # columns blanked in the reference rows
+        feats = self._standardised(rows, frame, self.feature_mean, self.feature_std)
         if self.named:
             if name_embed is None:
                 raise ValueError("ObjectEncoder with category_tokens needs name_embed (name_embeddings)")
