@@ -53,6 +53,11 @@ def _main(cfg: DictConfig) -> None:
     from onetwovla.eval.report import write_report
 
     t_start = time.perf_counter()
+    if any(str(o).split("=", 1)[0].lstrip("+~") == "eval.max_steps" for o in cfg.eval_overrides):
+        raise SystemExit(
+            "onetwovla-main: set the evaluation's step limit with eval.max_steps=N, not in eval_overrides "
+            "(the evaluation reserve is sized by it)"
+        )
     root = Path(cfg.root)
     task = cfg.task
     timings = {}
@@ -102,7 +107,8 @@ def _main(cfg: DictConfig) -> None:
             num_envs=int(cfg.eval.num_envs),
             copies=copies,
         )
-        max_steps = int(gym.spec(env_id(task.name)).max_episode_steps)
+        # the step limit the evaluation runs at: eval.max_steps, else the task's registered one
+        max_steps = int(cfg.eval.max_steps or gym.spec(env_id(task.name)).max_episode_steps)
         rounds = 1 if cfg.parallel else len(cfg.methods)
         step_s = timings["eval_step_s"]
         # every episode at its step limit at the probe's step; the reserve is eval_reserve times it
@@ -148,6 +154,8 @@ def _main(cfg: DictConfig) -> None:
     # 3. evaluation on held-out seeds
     ev = cfg.eval
     extra = list(cfg.eval_overrides)
+    if ev.max_steps is not None:
+        extra.insert(0, f"eval.max_steps={int(ev.max_steps)}")
     eval_cmds = [
         eval_cmd(task.id, m, root, ev.episodes, ev.videos, [f"eval.num_envs={ev.num_envs}", *extra])
         for m in cfg.methods

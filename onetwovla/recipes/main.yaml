@@ -30,6 +30,7 @@ eval:
   episodes: 20
   videos: 2
   num_envs: 4                              # 0.78x the evaluation time of 2 envs (Hotpot, 2-core Xeon)
+  max_steps: null                          # null: the task's own step limit (the reserve is sized by this)
 eval_overrides: []
 model_size: tiny
 parallel: true                             # train (and evaluate) the methods at the same time

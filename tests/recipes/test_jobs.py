@@ -65,7 +65,7 @@ def test_main_job_with_a_fixed_step_count(tmp_path):
             "eval.episodes=1",
             "eval.videos=0",
             "eval.num_envs=1",
-            'eval_overrides=["eval.max_steps=12"]',
+            "eval.max_steps=12",
         ],
         tmp_path,
     )
@@ -92,7 +92,7 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
             "eval.episodes=1",
             "eval.videos=0",
             "eval.num_envs=1",
-            'eval_overrides=["eval.max_steps=8"]',
+            "eval.max_steps=8",
         ],
         tmp_path,
     )
@@ -100,10 +100,11 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
     assert "training sized to 0.1 min each" in out and "too slow to keep the bound" in out
     # the reserve came from a flat evaluation step timed here, and the job compares the real one
     assert "a flat evaluation step measured here" in out and "x the measured flat step" in out
-    # the reserve is eval_reserve times every episode at the env's step limit at that step, and the
-    # job reports the evaluation's time in those terms
+    # the reserve is eval_reserve times every episode at the evaluation's step limit (eval.max_steps)
+    # at that step, and the job reports the evaluation's time in those terms
+    assert "1 episodes of up to 8 steps" in out
     t = json.loads((tmp_path / "m" / "report" / "report.json").read_text())["timings_s"]
-    assert t["eval_limit_s"] == pytest.approx(t["eval_step_s"] * 1 * 400)
+    assert t["eval_limit_s"] == pytest.approx(t["eval_step_s"] * 1 * 8)
     assert t["eval_reserve_s"] == pytest.approx(2.5 * t["eval_limit_s"])
     took = t["eval_s"] / t["eval_limit_s"]
     assert f"of its {t['eval_reserve_s']:.0f} s reserve ({took:.2f}x every episode at its limit" in out
@@ -111,3 +112,20 @@ def test_main_job_bound_sizes_training_after_collection(tmp_path):
     for m in ("onetwovla", "flat"):
         s = json.loads((tmp_path / "m" / "hotpot" / m / "train_summary.json").read_text())
         assert s["step"] >= 1
+
+
+def test_main_job_refuses_a_step_limit_hidden_in_eval_overrides(tmp_path):
+    """The evaluation reserve is sized by ``eval.max_steps``; one passed through ``eval_overrides``
+    would go unseen by it, so the job stops before collecting anything."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    res = subprocess.run(
+        [sys.executable, "-m", "onetwovla.cli.main_job", "root=m", 'eval_overrides=["eval.max_steps=8"]'],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env=env,
+    )
+    assert res.returncode != 0
+    assert "eval.max_steps=N, not in eval_overrides" in res.stdout + res.stderr
+    assert not (tmp_path / "m").exists()
