@@ -275,10 +275,13 @@ def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
 
 def model_overrides(cfg: Mapping) -> dict:
     """``OneTwoVLAConfig`` overrides of a recipe: the method file's ``model_overrides`` (the
-    baselines keep pi0's layout: ``state_token: false, use_reference: false``), then
-    ``model.overrides`` (the command line's ``+model.overrides.<field>=``): later wins."""
+    baselines keep pi0's layout: ``state_token: false, use_reference: false``), then the task
+    file's (what the task's observations need, for every method: TomatoEgg's
+    ``object_category_norm``), then ``model.overrides`` (the command line's
+    ``+model.overrides.<field>=``): later wins."""
     return {
         **dict(cfg.get("method", {}).get("model_overrides") or {}),
+        **dict(cfg.get("task", {}).get("model_overrides") or {}),
         **dict(cfg.get("model", {}).get("overrides") or {}),
     }
 
@@ -318,6 +321,7 @@ def training_settings(cfg: Mapping) -> dict:
     return {
         "dataset": task.get("dataset"),
         "task_supervision": task.get("supervision"),
+        **({"task_model_overrides": task["model_overrides"]} if task.get("model_overrides") else {}),
         "method": {k: method.get(k) for k in _METHOD_TRAINING_KEYS},
         "model": cfg.get("model"),
         "sample": _sample_settings(cfg.get("sample")),

@@ -257,6 +257,39 @@ def test_reproduce_recipe_and_capability_rows():
     assert "| onetwovla | 75% | 33% | 50% | 75% | 100% | 90% |" in capability_table(rows)
 
 
+def test_task_model_overrides_sit_between_the_method_file_and_the_command_line():
+    from onetwovla.train.recipe import model_overrides
+
+    plain = compose(["task=hotpot", "method=flat"])
+    assert "task_model_overrides" not in training_settings(plain)  # runs saved before the key compare equal
+    t = compose(["task=hotpot", "method=flat", "+task.model_overrides.object_category_norm=true"])
+    assert model_overrides(t) == {"state_token": False, "use_reference": False, "object_category_norm": True}
+    assert training_settings(t)["task_model_overrides"] == {"object_category_norm": True}
+    assert training_settings(t) != training_settings(plain)  # a run of one does not resume as the other
+    # the task file beats the method file, the command line beats both
+    t = compose(["task=hotpot", "method=flat", "+task.model_overrides.state_token=true"])
+    assert model_overrides(t)["state_token"] is True
+    t = compose(
+        [
+            "task=hotpot",
+            "+task.model_overrides.object_category_norm=true",
+            "+model.overrides.object_category_norm=false",
+        ]
+    )
+    assert model_overrides(t)["object_category_norm"] is False
+
+
+def test_a_task_files_model_override_reaches_the_saved_model(hotpot_dataset, tmp_path):
+    torch.set_num_threads(1)
+    over = ["+task.model_overrides.object_category_norm=true", f"root={tmp_path}"]
+    cfg = compose(["method=flat", *over, f"task.dataset={hotpot_dataset}", *TINY])
+    res = train_from_recipe(cfg)
+    saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
+    assert saved["object_category_norm"] is True and saved["state_token"] is False
+    summary, _, _ = evaluate_from_recipe(cfg)
+    assert summary["episodes"] == 1
+
+
 def test_task_supervision_overrides_reach_the_sampler():
     from onetwovla.train.recipe import _sample_config
 

@@ -7,8 +7,7 @@
 # help: OneTwoVLA 3/20 and 7/20 (training seeds 0, 1) against 6/20 and 3/20 without, flat 4/20 both
 # ways at seed 0 (docs/results.md, "TomatoEgg: the early reasoning comes at the policy's own missed
 # grasp"). Nor did +env.bottle_spread=0.04 in the collection, sample.act_after_reasoning=true, or
-# '+env.oil_place=[-0.15,0.08]' (collection and evaluation): OneTwoVLA 4-5/20, flat 2-5/20 (with
-# +model.overrides.object_category_norm=true 9/20 and 5/20, one training seed). The first
+# '+env.oil_place=[-0.15,0.08]' (collection and evaluation): OneTwoVLA 4-5/20, flat 2-5/20. The first
 # move towards the oil bottle is one mean move whatever its placement (benchmarks/first_move.py;
 # docs/results.md, "TomatoEgg: the first move towards the oil bottle is one mean move").
 id: tomato_egg
@@ -18,3 +17,8 @@ collect: {episodes: 150, seed: 0, failures: 0.3, interaction: 0.0}
 env_kwargs: {}
 eval_env_kwargs: {slip_prob: 0.5}
 required_fields: [scene, plan, history, next_step]
+# Object features standardised per category as well, for every method (OneTwoVLAConfig's
+# object_category_norm): OneTwoVLA 9/20 and 8/20 (training seeds 0, 1) against 6/20 and 3/20
+# without, flat 5/20 and 4/20 against 4/20 and 4/20 (docs/results.md, "TomatoEgg: the object
+# features standardised per category"). +model.overrides.object_category_norm=false turns it off.
+model_overrides: {object_category_norm: true}
