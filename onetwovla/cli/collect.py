@@ -66,7 +66,8 @@ class CollectConfig:
     use_videos: bool = False  # store camera frames as AV1 videos instead of PNG images
     cameras: bool = True  # store camera frames (false: none rendered; object-token models only)
     max_attempts: int = 5  # rollouts tried per episode before giving up (unsuccessful ones are skipped)
-    noise: float = 0.0015  # expert action noise (m per step)
+    noise: float = 0.0015  # expert action noise (m per step), part of the recorded actions
+    perturb: float = 0.0  # DART: executed-only translation noise (m per step) on the expert's free moves
     env: dict[str, Any] = field(default_factory=dict)  # extra env constructor kwargs
     hydra: Any = field(default_factory=lambda: {"run": {"dir": "."}, "output_subdir": None})
     defaults: list[Any] = field(
@@ -177,7 +178,7 @@ def _rollout(job: tuple) -> dict:
     env = _ENVS[key]
     out = {"index": index, "arrays": None, "annotation": None, "seed": None, "variant": kw, "steps": 0}
     for attempt, s in enumerate(seeds[: cfg["max_attempts"]]):
-        demo = run_expert(env, seed=s, noise=cfg["noise"])
+        demo = run_expert(env, seed=s, noise=cfg["noise"], perturb=cfg["perturb"])
         out["steps"] += len(demo.arrays["action"])
         out["attempt"] = attempt
         if demo.success:
@@ -209,6 +210,8 @@ def collect(cfg: CollectConfig) -> dict:
         v = float(getattr(cfg, name))
         if not 0.0 <= v <= 1.0:
             raise ValueError(f"{name}={v} must lie in [0, 1]")
+    if float(cfg.perturb) < 0:
+        raise ValueError(f"perturb={cfg.perturb} must be >= 0 (m per step)")
     root = Path(cfg.root)
     # the settings that decide the episodes' content (a resume must use the same ones)
     ignore = ("episodes", "workers", "root", "commit_every", "recipe", "hydra", "defaults")
@@ -216,8 +219,8 @@ def collect(cfg: CollectConfig) -> dict:
     settings["env"] = dict(settings["env"])
     marker = root / "collect.json"
     if marker.exists():
-        # datasets collected before the cameras option had their frames
-        old = {"cameras": True, **json.loads(marker.read_text())}
+        # datasets collected before the cameras option had their frames, before perturb none
+        old = {"cameras": True, "perturb": 0.0, **json.loads(marker.read_text())}
         if old["cameras"] and not settings["cameras"] and {**old, "cameras": False} == settings:
             # frames serve an object-token model too: keep the dataset's layout
             log.info("%s holds camera frames: its new episodes get them too (cameras=false asked)", root)

@@ -46,12 +46,16 @@ class ScriptedExpert:
         self.finished = False
         self._pause_left = 0
         self._paused_for = -1
+        # True while the last action was a free move (more than 1.5 cm from its waypoint): the
+        # steps a collection may perturb (``run_expert(perturb=...)``), as the expert corrects them
+        self.moving = False
 
     def script(self) -> Iterator[np.ndarray]:
         raise NotImplementedError
 
     def act(self, obs=None) -> np.ndarray:
         env = self.env
+        self.moving = False
         points = env.reasoning_points
         if points and points[-1]["frame"] == env.frame and self._paused_for != env.frame:
             # the simulator marked a reasoning point (subtask done, failure, interaction): hold still
@@ -114,6 +118,7 @@ class ScriptedExpert:
             step = err if dist <= speed else err / dist * speed
             if dist > 0.015:
                 step = step + self.rng.normal(0, self.noise, 3)
+                self.moving = True
             rn = float(np.linalg.norm(rerr))
             drot = rerr if rn <= ROT_SPEED else rerr / rn * ROT_SPEED
             yield np.r_[step, np.clip(drot, -MAX_DROT, MAX_DROT), self.width]

@@ -35,12 +35,28 @@ class Demo:
 
 
 def run_expert(
-    env, seed: int, expert_seed: int | None = None, max_steps: int | None = None, noise: float = 0.0015
+    env,
+    seed: int,
+    expert_seed: int | None = None,
+    max_steps: int | None = None,
+    noise: float = 0.0015,
+    perturb: float = 0.0,
 ) -> Demo:
-    """Reset ``env`` with ``seed`` and roll out its task's scripted expert until the episode ends."""
+    """Reset ``env`` with ``seed`` and roll out its task's scripted expert until the episode ends.
+
+    ``noise`` (m per step) is part of the expert's own actions, so the recorded actions carry it.
+    ``perturb`` (m per step) is DART's noise injection (Laskey et al., 2017): while the expert
+    makes a free move (``ScriptedExpert.moving``: more than 1.5 cm from its waypoint) the env
+    executes its translation plus Gaussian noise of that scale, and the recorded action is the
+    expert's own, so the demonstrations hold states off the expert's path with the correction the
+    expert makes from them (its next step aims at the waypoint from wherever the gripper is).
+    The perturbations are drawn from their own generator, seeded from ``seed``."""
+    if perturb < 0:
+        raise ValueError(f"perturb must be >= 0 (m per step), got {perturb!r}")
     u = env.unwrapped
     obs, _ = env.reset(seed=int(seed))
     expert = make_expert(env, seed=int(seed if expert_seed is None else expert_seed), noise=noise)
+    kick = np.random.default_rng([int(seed), 0xDA27])
     limit = max_steps or getattr(getattr(env, "spec", None), "max_episode_steps", None) or u.default_max_steps
     cols: dict[str, list] = {
         "images.base": [],
@@ -59,7 +75,11 @@ def run_expert(
         cols["objects"].append(obs["objects"])
         cols["action"].append(action)
         utterances.append(obs["human_utterance"])
-        obs, _, terminated, truncated, info = env.step(action)
+        executed = action
+        if perturb > 0 and expert.moving:
+            executed = action.copy()
+            executed[:3] += kick.normal(0.0, perturb, 3).astype(executed.dtype)
+        obs, _, terminated, truncated, info = env.step(executed)
         success = bool(info["success"])
         if terminated or truncated:
             break

@@ -58,6 +58,22 @@ def test_resume_with_other_settings_is_refused(tmp_path):
         collect(CollectConfig(task="GroundingSingle", episodes=2, root=str(tmp_path / "c"), seed=12))
 
 
+def test_perturb_is_a_collection_setting_and_a_dataset_from_before_it_resumes(tmp_path):
+    root = tmp_path / "p"
+    collect(_cfg(root, 1, cameras=False))
+    marker = root / "collect.json"
+    settings = json.loads(marker.read_text())
+    assert settings["perturb"] == 0.0
+    del settings["perturb"]  # a dataset collected before the option
+    marker.write_text(json.dumps(settings))
+    assert collect(_cfg(root, 2, cameras=False))["new_episodes"] == 1
+    with pytest.raises(ValueError, match="other settings"):
+        collect(_cfg(root, 3, cameras=False, perturb=0.005))
+    with pytest.raises(ValueError, match="perturb"):
+        collect(_cfg(tmp_path / "q", 1, perturb=-1.0))
+    assert not (tmp_path / "q").exists()
+
+
 def test_variants_are_drawn_per_episode_from_the_seed():
     a = [episode_variant("Hotpot", 0, i, 0.5, 0.5) for i in range(20)]
     b = [episode_variant("Hotpot", 0, i, 0.5, 0.5) for i in range(20)]

@@ -408,3 +408,31 @@ def test_hotpot_demonstrations_end_with_the_strainer_held_well_above_the_lift_he
             obs, _, terminated, truncated, _ = env.step(expert.act(obs))
         assert u.success, seed
         assert u.objects["strainer"].pos[2] > STRAINER_Z + STRAINER_LIFT + 0.02, seed
+
+
+def test_dart_perturbation_moves_the_robot_off_the_recorded_actions_only_while_moving():
+    """``run_expert(perturb=...)``: the env executes the expert's translation plus noise on free
+    moves, the dataset records the expert's own action; the expert corrects and still succeeds;
+    the same seed gives the same episode, and perturb=0 is the plain expert."""
+    env = gym.make("onetwovla/TomatoEgg-v0", render_cameras=False)
+
+    def residual(d):  # how far each step's motion is from the recorded translation
+        p, a = d.arrays["proprio"][:, :3], d.arrays["action"][:-1, :3]
+        return np.linalg.norm(p[1:] - p[:-1] - a, axis=1)
+
+    plain, zero = run_expert(env, seed=0), run_expert(env, seed=0, perturb=0.0)
+    assert all(np.array_equal(plain.arrays[k], zero.arrays[k]) for k in plain.arrays)
+    assert residual(plain).max() < 1e-6  # kinematic: the recorded action is what moved the robot
+    demos = [run_expert(env, seed=s, perturb=0.005) for s in range(3)]
+    assert all(d.success for d in demos)
+    for d in demos:
+        r = residual(d)
+        assert 0.2 < (r > 1e-3).mean() < 0.95  # perturbed on the free moves, not on the holds
+        assert 0.003 < float(np.median(r[r > 1e-3])) < 0.015  # about sqrt(3) x 5 mm
+        still = np.linalg.norm(d.arrays["action"][:-1, :3], axis=1) == 0
+        assert r[still].max() < 1e-6  # a hold (the expert's zero move) is never perturbed
+    again = run_expert(env, seed=0, perturb=0.005)
+    assert all(np.array_equal(demos[0].arrays[k], again.arrays[k]) for k in again.arrays)
+    assert not np.array_equal(demos[0].arrays["proprio"], plain.arrays["proprio"])
+    with pytest.raises(ValueError, match="perturb"):
+        run_expert(env, seed=0, perturb=-0.001)
