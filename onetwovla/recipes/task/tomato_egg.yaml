@@ -7,7 +7,8 @@
 # help: OneTwoVLA 3/20 and 7/20 (training seeds 0, 1) against 6/20 and 3/20 without, flat 4/20 both
 # ways at seed 0 (docs/results.md, "TomatoEgg: the early reasoning comes at the policy's own missed
 # grasp"). Nor did +env.bottle_spread=0.04 in the collection, sample.act_after_reasoning=true, or
-# '+env.oil_place=[-0.15,0.08]' (collection and evaluation): OneTwoVLA 4-5/20, flat 2-5/20. The first
+# '+env.oil_place=[-0.15,0.08]' (collection and evaluation), 600 demonstrations, or the collection's
+# perturb=0.005 (DART) or noise=0.005: OneTwoVLA 4-7/20, flat 2-6/20. The first
 # move towards the oil bottle is one mean move whatever its placement (benchmarks/first_move.py;
 # docs/results.md, "TomatoEgg: the first move towards the oil bottle is one mean move").
 id: tomato_egg
