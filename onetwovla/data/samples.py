@@ -539,15 +539,12 @@ class TrainingSampler:
                 out[keys.OBJECTS] = compute_stats(feats)
                 cats = np.rint(rows[:, keys.OBJ_CATEGORY]).astype(np.int64)
                 ids = np.unique(cats[cats > 0])
-                out[keys.OBJECTS]["category_ids"] = ids
-                groups = [feats[cats == c].astype(np.float64) for c in ids]
-                n = feats.shape[1]
-                out[keys.OBJECTS]["category_mean"] = np.array(
-                    [g.mean(0) for g in groups], np.float32
-                ).reshape(-1, n)
-                out[keys.OBJECTS]["category_std"] = np.array([g.std(0) for g in groups], np.float32).reshape(
-                    -1, n
-                )
+                mean = np.zeros((len(ids), feats.shape[1]), np.float32)
+                std = np.zeros_like(mean)
+                for i, c in enumerate(ids):
+                    g = feats[cats == c].astype(np.float64)
+                    mean[i], std[i] = g.mean(0), g.std(0)
+                out[keys.OBJECTS].update(category_ids=ids, category_mean=mean, category_std=std)
         return out
 
     def stats_tensors(self) -> dict[str, dict[str, torch.Tensor]]:
