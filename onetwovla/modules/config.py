@@ -178,6 +178,16 @@ class OneTwoVLAConfig:
     ``category_norm``; the stats come from the training data's visible rows, ``keys.OBJECTS``'s
     ``category_ids`` / ``category_mean`` / ``category_std`` in ``set_normalization``). Off by
     default."""
+    object_near_columns: tuple[int, ...] = ()
+    """Object-row feature columns measured from the gripper, in metres (the env's
+    ``grasp_dx/dy/dz``), that a token also reads through ``tanh(value / s)`` for each scale ``s`` of
+    ``object_near_scales`` (``ObjectEncoder``'s near-field features; ``()``: off). Standardised over
+    the training data, such a column spreads over the whole table (10-25 cm), so the one or two
+    centimetres that decide a grasp are a tenth of its spread; ``tanh`` at a scale of centimetres
+    resolves them and saturates far away. Raw values, not standardised; hidden rows read 0, and a
+    column of ``reference_blank_columns`` reads 0 in the reference rows as well."""
+    object_near_scales: tuple[float, ...] = ()
+    """Scales (m) of ``object_near_columns``' near-field features, each positive (both set, or neither)."""
     category_tokens: tuple[tuple[int, ...], ...] = ()
     """Token ids of each object category's name, category ids 1..``num_object_categories`` in
     order (``()``: off; an empty name embeds to zero). When set, an object token carries the mean
@@ -277,6 +287,21 @@ class OneTwoVLAConfig:
             raise ValueError(
                 f"reference_blank_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
                 f"object_dim={self.object_dim})"
+            )
+        near = tuple(int(i) for i in self.object_near_columns)
+        scales = tuple(float(v) for v in self.object_near_scales)
+        object.__setattr__(self, "object_near_columns", near)
+        object.__setattr__(self, "object_near_scales", scales)
+        bad = [i for i in near if not keys.OBJ_FEATURES <= i < self.object_dim]
+        if bad:
+            raise ValueError(
+                f"object_near_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
+                f"object_dim={self.object_dim})"
+            )
+        if bool(near) != bool(scales) or any(not v > 0 for v in scales):
+            raise ValueError(
+                f"object_near_columns {list(near)} and object_near_scales {list(scales)}: set both "
+                "(scales positive, in metres) or neither"
             )
         names = tuple(tuple(int(i) for i in ids) for ids in self.category_tokens)
         object.__setattr__(self, "category_tokens", names)

@@ -160,6 +160,8 @@ class OneTwoVLA(nn.Module):
                 config.reference_blank_columns,
                 config.category_tokens,
                 config.object_category_norm,
+                config.object_near_columns,
+                config.object_near_scales,
             )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)

@@ -15,6 +15,11 @@ visible rows of the training data, ``set_category_normalization``): an object pl
 few centimetres of one spot (TomatoEgg's bottles) varies by a tenth of a column's spread across
 all objects, and by about one of its own.
 
+With ``near_columns`` and ``near_scales`` (``OneTwoVLAConfig.object_near_columns`` /
+``object_near_scales``) a token also carries ``near_proj`` of ``tanh(value / s)`` of those raw columns
+(metres from the gripper) at each scale ``s``: standardised over the table, the centimetres that
+decide a grasp are a tenth of a column's spread; at a scale of centimetres they span the range.
+
 With ``category_tokens`` (``OneTwoVLAConfig.category_tokens``) the category part of a token is the
 mean of the category name's token embeddings, passed in by the model from its text embedding table
 (``forward(..., name_embed=...)``), instead of ``category_embed[id]``.
@@ -39,6 +44,8 @@ class ObjectEncoder(nn.Module):
         reference_blank: tuple[int, ...] = (),
         category_tokens: Sequence[Sequence[int]] = (),
         category_norm: bool = False,
+        near_columns: Sequence[int] = (),
+        near_scales: Sequence[float] = (),
     ) -> None:
         super().__init__()
         self.num_categories = num_categories
@@ -66,6 +73,18 @@ class ObjectEncoder(nn.Module):
             self.register_buffer("category_mean", torch.zeros(num_categories + 1, n))
             self.register_buffer("category_std", torch.ones(num_categories + 1, n))
             self.category_proj = nn.Linear(n, width)
+        near = [int(c) - keys.OBJ_FEATURES for c in near_columns]
+        if bool(near) != bool(near_scales) or any(not 0 <= c < n for c in near):
+            raise ValueError(
+                f"near_columns {list(near_columns)} must be feature columns (>= {keys.OBJ_FEATURES}, "
+                f"< {object_dim}), given with near_scales {list(near_scales)}"
+            )
+        self.near = bool(near)
+        if self.near:  # not saved: they follow the config
+            self.register_buffer("near_index", torch.tensor(near, dtype=torch.long), persistent=False)
+            inv = 1.0 / torch.tensor([float(v) for v in near_scales])
+            self.register_buffer("near_inv_scale", inv, persistent=False)
+            self.near_proj = nn.Linear(len(near) * len(near_scales), width)
         keep = torch.ones(n)
         keep[[i - keys.OBJ_FEATURES for i in reference_blank]] = 0.0
         # not saved: it follows the config (OneTwoVLAConfig.reference_blank_columns)
@@ -115,6 +134,19 @@ class ObjectEncoder(nn.Module):
         z = (rows[..., keys.OBJ_FEATURES :] - mean) / std * visible[..., None]
         return z * self.reference_keep if frame == 1 else z
 
+    def near_features(self, rows: Tensor, frame: int) -> Tensor:
+        """(B, K, D_obj) rows -> (B, K, C * S): ``tanh(value / s)`` of the near columns (C) at each
+        scale (S), column-major; 0 where hidden or empty and, in the reference rows (``frame == 1``),
+        in the columns blanked there."""
+        if not self.near:
+            raise RuntimeError("this ObjectEncoder has no near columns")
+        visible = (rows[..., keys.OBJ_VISIBLE] > 0.5).to(rows.dtype)[..., None]
+        raw = rows[..., keys.OBJ_FEATURES :].index_select(-1, self.near_index) * visible
+        if frame == 1:
+            raw = raw * self.reference_keep[self.near_index]
+        z = torch.tanh(raw[..., :, None] * self.near_inv_scale)  # (B, K, C, S)
+        return z.flatten(-2)
+
     def category_features(self, rows: Tensor, frame: int) -> Tensor:
         """(B, K, D_obj) rows -> (B, K, n) features standardised by their own category's stats."""
         cat = rows[..., keys.OBJ_CATEGORY].round().long().clamp(0, self.num_categories)
@@ -158,5 +190,7 @@ class ObjectEncoder(nn.Module):
         tokens = category + self.visible_embed(visible) + self.feature_proj(feats)
         if self.category_norm:
             tokens = tokens + self.category_proj(self.category_features(rows, frame))
+        if self.near:
+            tokens = tokens + self.near_proj(self.near_features(rows, frame))
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

@@ -191,8 +191,13 @@ def model_config(
                 f"model.overrides.{name}: the prefix layout is the sampler's; set sample.{name} "
                 f"(sample.{name}=false) and the model follows it"
             )
-    if "reference_blank_columns" in over:
-        over["reference_blank_columns"] = _object_columns(over["reference_blank_columns"], sampler.object_dim)
+    for name in ("reference_blank_columns", "object_near_columns"):
+        if name in over:
+            over[name] = _object_columns(over[name], sampler.object_dim, name)
+    if "object_near_scales" in over:
+        over["object_near_scales"] = tuple(float(v) for v in over["object_near_scales"])
+        if sampler.object_dim == 0:
+            over["object_near_scales"] = ()
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
 
@@ -245,7 +250,7 @@ def category_names() -> list[str]:
     return [e.name for e in CATALOGUE]
 
 
-def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
+def _object_columns(columns, object_dim: int, option: str = "reference_blank_columns") -> tuple[int, ...]:
     """Object-row column indices from names of ``onetwovla.envs.base.OBJECT_COLUMNS`` (or indices);
     ``()`` when the data holds no object rows."""
     from onetwovla.envs.base import OBJECT_COLUMNS
@@ -257,15 +262,14 @@ def _object_columns(columns, object_dim: int) -> tuple[int, ...]:
         if isinstance(c, str):
             if object_dim != len(OBJECT_COLUMNS):
                 raise ValueError(
-                    f"reference_blank_columns (+model.overrides.reference_blank_columns, or a method "
+                    f"{option} (+model.overrides.{option}, or a method or task "
                     f"file's model_overrides): column {c!r} is named after the "
                     f"simulator's {len(OBJECT_COLUMNS)}-column object rows, but the dataset's rows "
-                    f"have {object_dim} columns; give indices instead, or [] to keep whole reference rows"
+                    f"have {object_dim} columns; give indices instead, or [] (off)"
                 )
             if c not in OBJECT_COLUMNS:
                 raise ValueError(
-                    f"reference_blank_columns: no object-row column {c!r} "
-                    f"(columns: {', '.join(OBJECT_COLUMNS)})"
+                    f"{option}: no object-row column {c!r} (columns: {', '.join(OBJECT_COLUMNS)})"
                 )
             out.append(OBJECT_COLUMNS.index(c))
         else:

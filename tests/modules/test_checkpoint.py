@@ -180,6 +180,43 @@ def test_object_category_norm_adds_the_features_standardised_per_category(tmp_pa
     torch.testing.assert_close(loaded.category_std, enc.category_std)
 
 
+def test_object_near_features_resolve_centimetres_from_the_gripper(tmp_path):
+    """With ``object_near_columns`` / ``object_near_scales`` a token adds ``near_proj`` of
+    ``tanh(raw / s)`` of those columns at each scale: 0 for hidden rows and, in the reference rows,
+    for the columns blanked there; a checkpoint rebuilds it from its config."""
+    near, scales = (5, 6), (0.01, 0.1)
+    cfg = OneTwoVLAConfig.tiny(
+        obs_mode="objects", object_near_columns=near, object_near_scales=scales, reference_blank_columns=(6,)
+    )
+    model = OneTwoVLA(cfg)
+    enc = model.objects
+    rows = torch.zeros(1, 2, cfg.object_dim)
+    rows[0, :, keys.OBJ_CATEGORY] = 1.0
+    rows[0, 0, keys.OBJ_VISIBLE] = 1.0  # row 1 hidden
+    rows[0, :, 5], rows[0, :, 6] = 0.02, -0.005
+    z = enc.near_features(rows, 0)  # column-major: (col 5 at 1 cm, at 10 cm, col 6 at 1 cm, at 10 cm)
+    want = torch.tanh(torch.tensor([2.0, 0.2, -0.5, -0.05]))
+    torch.testing.assert_close(z[0, 0], want)
+    torch.testing.assert_close(z[0, 1], torch.zeros(4))
+    torch.testing.assert_close(enc.near_features(rows, 1)[0, 0], torch.cat([want[:2], torch.zeros(2)]))
+    # a centimetre moves the 1 cm feature by far more than the standardised column moves
+    moved = rows.clone()
+    moved[0, 0, 5] += 0.01
+    assert float(enc.near_features(moved, 0)[0, 0, 0] - z[0, 0, 0]) > 0.03
+    plain = OneTwoVLA(OneTwoVLAConfig.tiny(obs_mode="objects", reference_blank_columns=(6,))).objects
+    plain.load_state_dict({k: v for k, v in enc.state_dict().items() if not k.startswith("near_proj")})
+    for frame in (0, 1):
+        tokens, _ = enc(rows, frame)
+        ref, _ = plain(rows, frame)
+        torch.testing.assert_close(tokens, ref + enc.near_proj(enc.near_features(rows, frame)))
+    model.save_pretrained(tmp_path / "m")
+    loaded = OneTwoVLA.from_pretrained(tmp_path / "m")
+    assert loaded.config.object_near_columns == near and loaded.config.object_near_scales == scales
+    torch.testing.assert_close(loaded.objects(rows, 0)[0], enc(rows, 0)[0])
+    with pytest.raises(RuntimeError, match="no near columns"):
+        plain.near_features(rows, 0)
+
+
 def test_named_categories_embed_through_the_text_table(tmp_path):
     """With ``category_tokens`` an object token's category part is its name's mean token embedding
     (the prefix text's, scaled as Gemma scales it): a loss on object tokens trains the name's text

@@ -503,3 +503,12 @@ def test_reference_blank_columns_are_named_after_the_object_rows():
         ).reference_blank_columns
         == ()
     )
+    # the near-field columns are named the same way (and go with the object rows)
+    near = {"object_near_columns": names[1:], "object_near_scales": [0.01, 0.03]}
+    cfg = model_config("tiny", tok, sim, scfg, near)
+    assert [OBJECT_COLUMNS[i] for i in cfg.object_near_columns] == names[1:]
+    assert cfg.object_near_scales == (0.01, 0.03)
+    with pytest.raises(ValueError, match="object_near_columns: no object-row column 'grip'"):
+        model_config("tiny", tok, sim, scfg, {**near, "object_near_columns": ["grip"]})
+    bare = model_config("tiny", tok, sampler(0), scfg, near)
+    assert (bare.object_near_columns, bare.object_near_scales) == ((), ())
