@@ -280,12 +280,22 @@ def test_task_model_overrides_sit_between_the_method_file_and_the_command_line()
 
 
 def test_a_task_files_model_override_reaches_the_saved_model(hotpot_dataset, tmp_path):
+    from onetwovla.envs.base import OBJECT_COLUMNS
+
     torch.set_num_threads(1)
-    over = ["+task.model_overrides.object_category_norm=true", f"root={tmp_path}"]
+    near = "[grasp_dx,grasp_dy,grasp_dz]"
+    over = [
+        "+task.model_overrides.object_category_norm=true",
+        f"+task.model_overrides.object_near_columns={near}",
+        "+task.model_overrides.object_near_scales=[0.01,0.1]",
+        f"root={tmp_path}",
+    ]
     cfg = compose(["method=flat", *over, f"task.dataset={hotpot_dataset}", *TINY])
     res = train_from_recipe(cfg)
     saved = json.loads((res.checkpoint / "model" / "config.json").read_text())["config"]
     assert saved["object_category_norm"] is True and saved["state_token"] is False
+    assert [OBJECT_COLUMNS[i] for i in saved["object_near_columns"]] == ["grasp_dx", "grasp_dy", "grasp_dz"]
+    assert saved["object_near_scales"] == [0.01, 0.1]
     summary, _, _ = evaluate_from_recipe(cfg)
     assert summary["episodes"] == 1
 

@@ -22,4 +22,14 @@ required_fields: [scene, plan, history, next_step]
 # object_category_norm): OneTwoVLA 9/20 and 8/20 (training seeds 0, 1) against 6/20 and 3/20
 # without, flat 5/20 and 4/20 against 4/20 and 4/20 (docs/results.md, "TomatoEgg: the object
 # features standardised per category"). +model.overrides.object_category_norm=false turns it off.
-model_overrides: {object_category_norm: true}
+# And the near-field features of the offsets from the gripper (OneTwoVLAConfig's
+# object_near_columns / object_near_scales: tanh(offset / s) at 1, 3 and 10 cm, where the
+# standardised columns move a tenth of their spread over the centimetres of a grasp): the first
+# move follows the bottle (tracking 0.29-0.42 against 0.04) and OneTwoVLA 9/20 and 11/20 (training
+# seeds 0, 1) against 9/20 and 8/20, flat 5/20 and 4/20 as before (docs/results.md, "Near-field
+# features of the offsets from the gripper"). +model.overrides.object_near_columns=[] with
+# +model.overrides.object_near_scales=[] turns them off.
+model_overrides:
+  object_category_norm: true
+  object_near_columns: [grasp_dx, grasp_dy, grasp_dz]
+  object_near_scales: [0.01, 0.03, 0.1]
