@@ -276,9 +276,11 @@ def add_run_dataset_args(p) -> None:
 
 
 def run_on_dataset(run: str, dataset: str, task: str, overrides: Sequence[str] = (), split: str = "val"):
-    """A trained OneTwoVLA run and the training samples of a dataset's episodes, as it was trained:
-    ``(model, source, sampler)``. The recipe is composed with ``task`` and ``overrides`` (the
-    task file's supervision rules, any ``sample.*`` the run was trained with); the validation
+    """A trained run and the training samples of a dataset's episodes, as it was trained:
+    ``(model, source, sampler)``. The recipe is composed with ``task``, the run's method (its
+    ``recipe.json``, in the run folder or above a checkpoint folder; ``onetwovla`` without one)
+    and ``overrides`` (the task file's supervision rules, any ``sample.*`` the run was trained
+    with), and the samples carry that method's prefix (flat's is the instruction alone); the validation
     split follows the run's training seed (its ``train_config.json``); ``split`` is ``"val"``
     (the held-out episodes) or ``"train"``."""
     import json
@@ -292,10 +294,15 @@ def run_on_dataset(run: str, dataset: str, task: str, overrides: Sequence[str] =
     from onetwovla.train.checkpoint import deployable_model_dir
     from onetwovla.train.recipe import _sample_config, split_source
 
+    method = "onetwovla"
+    for folder in (Path(run), *list(Path(run).parents)[:2]):
+        if (folder / "recipe.json").is_file():
+            method = json.loads((folder / "recipe.json").read_text())["method"]["name"]
+            break
     recipes = Path(__file__).resolve().parents[1] / "recipes"
     with initialize_config_dir(config_dir=str(recipes), version_base=None):
         cfg = OmegaConf.to_container(
-            compose("config", overrides=[f"task={task}", "method=onetwovla", *overrides]), resolve=True
+            compose("config", overrides=[f"task={task}", f"method={method}", *overrides]), resolve=True
         )
     model_dir = deployable_model_dir(run)
     model = OneTwoVLA.from_pretrained(model_dir).eval()
@@ -307,4 +314,5 @@ def run_on_dataset(run: str, dataset: str, task: str, overrides: Sequence[str] =
     val_fraction = float(cfg.get("val_fraction", 0.1))
     train_src, val_src = split_source(FrameSource.from_dataset(dataset), val_fraction, seed)
     src = val_src if split == "val" and val_src is not None else train_src
-    return model, src, TrainingSampler([src], tok, _sample_config(cfg, "reasoning", seed))
+    prefix_mode = cfg["method"].get("prefix_mode", "reasoning")
+    return model, src, TrainingSampler([src], tok, _sample_config(cfg, prefix_mode, seed))

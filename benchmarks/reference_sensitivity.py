@@ -105,7 +105,7 @@ def responses(
     rng = np.random.default_rng(0)
     rows = np.sort(rng.choice(np.asarray(acting, np.int64), size=min(max_frames, len(acting)), replace=False))
     columns = (col["x"], col["grasp_dx"])
-    acting_cases = {Case.ACT.value, Case.ACT_FRESH.value, Case.ACT_STALE.value}
+    acting_cases = {Case.ACT.value, Case.ACT_FRESH.value, Case.ACT_STALE.value, Case.FLAT.value}
     out: dict[tuple[str, str], list[float]] = {}
 
     def end_x(td) -> np.ndarray:
