@@ -15,3 +15,12 @@ collect: {episodes: 150, seed: 0, failures: 0.0, interaction: 0.5, env: {food_mi
 env_kwargs: {}
 eval_env_kwargs: {interaction: true}
 required_fields: [scene, plan, history, next_step]
+# Near-field features of the offsets from the gripper for every method (OneTwoVLAConfig's
+# object_near_columns / object_near_scales, as TomatoEgg's and GroundingSingle's): OneTwoVLA 18/20
+# and 18/20 (training seeds 0, 1; 18/20 interactions handled each, 5 missed grasps in all) against
+# 18/20 and 14/20 (18/20 and 14/19 handled, 27 misses at seed 1) from the same demonstrations
+# (docs/results.md, "Near-field features of the offsets from the gripper").
+# +model.overrides.object_near_columns=[] with +model.overrides.object_near_scales=[] turns them off.
+model_overrides:
+  object_near_columns: [grasp_dx, grasp_dy, grasp_dz]
+  object_near_scales: [0.01, 0.03, 0.1]
