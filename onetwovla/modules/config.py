@@ -23,6 +23,7 @@ from typing import Any, Literal
 import torch
 
 from onetwovla.data import keys
+from onetwovla.modules.objects import feature_columns, near_features
 
 ObsMode = Literal["objects", "pixels", "both"]
 
@@ -182,10 +183,11 @@ class OneTwoVLAConfig:
     """Object-row feature columns measured from the gripper, in metres (the env's
     ``grasp_dx/dy/dz``), that a token also reads through ``tanh(value / s)`` for each scale ``s`` of
     ``object_near_scales`` (``ObjectEncoder``'s near-field features; ``()``: off). Standardised over
-    the training data, such a column spreads over the whole table (10-25 cm), so the one or two
-    centimetres that decide a grasp are a tenth of its spread; ``tanh`` at a scale of centimetres
-    resolves them and saturates far away. Raw values, not standardised; hidden rows read 0, and a
-    column of ``reference_blank_columns`` reads 0 in the reference rows as well."""
+    the training data, such a column spreads over the whole table (12-25 cm on TomatoEgg's data,
+    9-16 cm within a category), so the one or two centimetres that decide a grasp are a tenth of its
+    spread; ``tanh`` at a scale of centimetres resolves them and saturates far away. Raw values, not
+    standardised; hidden rows read 0, and a column of ``reference_blank_columns`` reads 0 in the
+    reference rows as well."""
     object_near_scales: tuple[float, ...] = ()
     """Scales (m) of ``object_near_columns``' near-field features, each positive (both set, or neither)."""
     category_tokens: tuple[tuple[int, ...], ...] = ()
@@ -280,29 +282,11 @@ class OneTwoVLAConfig:
                 f"object_dim ({self.object_dim}) must be > {keys.OBJ_FEATURES}: a row holds the category, "
                 "the visible flag and at least one feature column"
             )
-        blank = tuple(int(i) for i in self.reference_blank_columns)
+        blank = feature_columns("reference_blank_columns", self.reference_blank_columns, self.object_dim)
         object.__setattr__(self, "reference_blank_columns", blank)
-        bad = [i for i in self.reference_blank_columns if not keys.OBJ_FEATURES <= i < self.object_dim]
-        if bad:
-            raise ValueError(
-                f"reference_blank_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
-                f"object_dim={self.object_dim})"
-            )
-        near = tuple(int(i) for i in self.object_near_columns)
-        scales = tuple(float(v) for v in self.object_near_scales)
+        near, scales = near_features(self.object_near_columns, self.object_near_scales, self.object_dim)
         object.__setattr__(self, "object_near_columns", near)
         object.__setattr__(self, "object_near_scales", scales)
-        bad = [i for i in near if not keys.OBJ_FEATURES <= i < self.object_dim]
-        if bad:
-            raise ValueError(
-                f"object_near_columns {bad} must be feature columns in [{keys.OBJ_FEATURES}, "
-                f"object_dim={self.object_dim})"
-            )
-        if bool(near) != bool(scales) or any(not v > 0 for v in scales):
-            raise ValueError(
-                f"object_near_columns {list(near)} and object_near_scales {list(scales)}: set both "
-                "(scales positive, in metres) or neither"
-            )
         names = tuple(tuple(int(i) for i in ids) for ids in self.category_tokens)
         object.__setattr__(self, "category_tokens", names)
         if names:

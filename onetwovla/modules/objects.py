@@ -35,6 +35,34 @@ from torch import Tensor, nn
 from onetwovla.data import keys
 
 
+def feature_columns(name: str, columns: Sequence[int], object_dim: int) -> tuple[int, ...]:
+    """``columns`` as ints, each an object-row feature column (``keys.OBJ_FEATURES`` <= c <
+    ``object_dim``); a ValueError naming ``name`` otherwise."""
+    cols = tuple(int(i) for i in columns)
+    bad = [i for i in cols if not keys.OBJ_FEATURES <= i < object_dim]
+    if bad:
+        raise ValueError(
+            f"{name} {bad} must be feature columns in [{keys.OBJ_FEATURES}, object_dim={object_dim})"
+        )
+    return cols
+
+
+def near_features(
+    columns: Sequence[int], scales: Sequence[float], object_dim: int
+) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """The near-field columns and scales (``OneTwoVLAConfig.object_near_columns`` /
+    ``object_near_scales``), checked: feature columns, and both given with positive scales or
+    neither."""
+    cols = feature_columns("object_near_columns", columns, object_dim)
+    scl = tuple(float(v) for v in scales)
+    if bool(cols) != bool(scl) or any(not v > 0 for v in scl):
+        raise ValueError(
+            f"object_near_columns {list(cols)} and object_near_scales {list(scl)}: set both "
+            "(scales positive, in metres) or neither"
+        )
+    return cols, scl
+
+
 class ObjectEncoder(nn.Module):
     def __init__(
         self,
@@ -73,12 +101,8 @@ class ObjectEncoder(nn.Module):
             self.register_buffer("category_mean", torch.zeros(num_categories + 1, n))
             self.register_buffer("category_std", torch.ones(num_categories + 1, n))
             self.category_proj = nn.Linear(n, width)
-        near = [int(c) - keys.OBJ_FEATURES for c in near_columns]
-        if bool(near) != bool(near_scales) or any(not 0 <= c < n for c in near):
-            raise ValueError(
-                f"near_columns {list(near_columns)} must be feature columns (>= {keys.OBJ_FEATURES}, "
-                f"< {object_dim}), given with near_scales {list(near_scales)}"
-            )
+        near_columns, near_scales = near_features(near_columns, near_scales, object_dim)
+        near = [c - keys.OBJ_FEATURES for c in near_columns]
         self.near = bool(near)
         if self.near:  # not saved: they follow the config
             self.register_buffer("near_index", torch.tensor(near, dtype=torch.long), persistent=False)
@@ -86,7 +110,8 @@ class ObjectEncoder(nn.Module):
             self.register_buffer("near_inv_scale", inv, persistent=False)
             self.near_proj = nn.Linear(len(near) * len(near_scales), width)
         keep = torch.ones(n)
-        keep[[i - keys.OBJ_FEATURES for i in reference_blank]] = 0.0
+        blank = feature_columns("reference_blank_columns", reference_blank, object_dim)
+        keep[[i - keys.OBJ_FEATURES for i in blank]] = 0.0
         # not saved: it follows the config (OneTwoVLAConfig.reference_blank_columns)
         self.register_buffer("reference_keep", keep, persistent=False)
 

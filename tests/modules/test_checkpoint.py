@@ -6,6 +6,7 @@ import torch
 
 from onetwovla.data import keys
 from onetwovla.modules import OneTwoVLA, OneTwoVLAConfig
+from onetwovla.modules.objects import ObjectEncoder
 
 
 class _Tokenizer:
@@ -215,6 +216,26 @@ def test_object_near_features_resolve_centimetres_from_the_gripper(tmp_path):
     torch.testing.assert_close(loaded.objects(rows, 0)[0], enc(rows, 0)[0])
     with pytest.raises(RuntimeError, match="no near columns"):
         plain.near_features(rows, 0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(reference_blank=(1,)), r"reference_blank_columns \[1\] must be feature columns"),
+        (
+            dict(near_columns=(99,), near_scales=(0.01,)),
+            r"object_near_columns \[99\] must be feature columns",
+        ),
+        (dict(near_columns=(5,)), "set both"),
+        (dict(near_columns=(5,), near_scales=(-0.01,)), "scales positive"),
+    ],
+)
+def test_object_encoder_built_directly_checks_its_columns(kwargs, match):
+    """``ObjectEncoder`` checks its columns as ``OneTwoVLAConfig`` does (the same helpers), so a
+    user building it directly gets the config's error, not an IndexError."""
+    cfg = OneTwoVLAConfig.tiny(obs_mode="objects")
+    with pytest.raises(ValueError, match=match):
+        ObjectEncoder(cfg.object_dim, cfg.num_object_categories, 8, **kwargs)
 
 
 def test_named_categories_embed_through_the_text_table(tmp_path):
