@@ -8,10 +8,15 @@
 # 14/20, 5, and 18/20 at seed 2 (docs/results.md, "hotpot_hri with missed grasps in its
 # demonstrations").
 # onetwovla-collect recipe=hotpot_hri +env.food_miss_prob=0.0 collects without them.
+# 30% of them also misalign the strainer grasp and retry it (failures: 0.3, as hotpot_recovery
+# collects): OneTwoVLA 72/80 and 79/80 (training seeds 0, 1; 80 held-out episodes each), 6 false
+# finishes, 26/29 error streaks recovered, against 71/80 and 77/80, 12, 7/17 without them
+# (docs/results.md, "hotpot_hri with strainer failures in its demonstrations").
+# onetwovla-collect recipe=hotpot_hri failures=0.0 collects without them.
 id: hotpot_hri
 name: Hotpot
 dataset: ${root}/data/${task.id}
-collect: {episodes: 150, seed: 0, failures: 0.0, interaction: 0.5, env: {food_miss_prob: 0.3, retry_step: plan}}
+collect: {episodes: 150, seed: 0, failures: 0.3, interaction: 0.5, env: {food_miss_prob: 0.3, retry_step: plan}}
 env_kwargs: {}
 eval_env_kwargs: {interaction: true}
 required_fields: [scene, plan, history, next_step]

@@ -13,3 +13,11 @@ collect: {episodes: 100, seed: 0, failures: 0.0, interaction: 0.0, env: {food_mi
 env_kwargs: {}
 eval_env_kwargs: {food_miss_prob: 1.0, retry_step: plan}
 required_fields: [scene, plan, history, next_step]
+# Near-field features of the offsets from the gripper for every method (as hotpot_hri's):
+# OneTwoVLA 17/20 and 18/20 (training seeds 0, 1; 37/39 and 39/41 error streaks recovered) against
+# 17/20 and 3/20 (33/36 and 12/27) from the same 100 demonstrations without them (docs/results.md,
+# "Near-field features of the offsets from the gripper").
+# +model.overrides.object_near_columns=[] with +model.overrides.object_near_scales=[] turns them off.
+model_overrides:
+  object_near_columns: [grasp_dx, grasp_dy, grasp_dz]
+  object_near_scales: [0.01, 0.03, 0.1]
