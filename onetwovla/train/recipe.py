@@ -191,13 +191,12 @@ def model_config(
                 f"model.overrides.{name}: the prefix layout is the sampler's; set sample.{name} "
                 f"(sample.{name}=false) and the model follows it"
             )
+    if sampler.object_dim == 0:  # no object rows: a task file's object-row options do not apply
+        for name in ("reference_blank_columns", "object_near_columns", "object_near_scales"):
+            over.pop(name, None)
     for name in ("reference_blank_columns", "object_near_columns"):
         if name in over:
             over[name] = _object_columns(over[name], sampler.object_dim, name)
-    if "object_near_scales" in over:
-        over["object_near_scales"] = tuple(float(v) for v in over["object_near_scales"])
-        if sampler.object_dim == 0:
-            over["object_near_scales"] = ()
     if "vision" in over and isinstance(over["vision"], Mapping):
         from onetwovla.modules import VisionConfig
 
@@ -251,12 +250,9 @@ def category_names() -> list[str]:
 
 
 def _object_columns(columns, object_dim: int, option: str = "reference_blank_columns") -> tuple[int, ...]:
-    """Object-row column indices from names of ``onetwovla.envs.base.OBJECT_COLUMNS`` (or indices);
-    ``()`` when the data holds no object rows."""
+    """Object-row column indices from names of ``onetwovla.envs.base.OBJECT_COLUMNS`` (or indices)."""
     from onetwovla.envs.base import OBJECT_COLUMNS
 
-    if object_dim == 0:
-        return ()
     out = []
     for c in columns:
         if isinstance(c, str):
