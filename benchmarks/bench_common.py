@@ -161,14 +161,17 @@ def add_episode_args(p) -> None:
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
 
 
-def env_kwargs(items: Sequence[str]) -> dict:
-    """Env constructor arguments from repeated ``--env key=value`` options (ints and floats cast,
-    ``[...]`` read as a JSON list)."""
+def env_kwargs(items: Sequence[str], option: str = "--env") -> dict:
+    """Keyword arguments from repeated ``key=value`` options (``--env``: env constructor arguments;
+    ints and floats cast, ``[...]`` read as a JSON list, ``null`` as None)."""
     out: dict = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--env {item!r}: expected key=value")
+            raise ValueError(f"{option} {item!r}: expected key=value")
+        if text in ("null", "None"):
+            out[key] = None
+            continue
         value: object = text
         if text.startswith("["):  # a list: key=[-0.15,0.08]
             import json
@@ -177,7 +180,7 @@ def env_kwargs(items: Sequence[str]) -> dict:
                 out[key] = json.loads(text)
                 continue
             except ValueError as e:
-                raise ValueError(f"--env {item!r}: not a JSON list ({e})") from e
+                raise ValueError(f"{option} {item!r}: not a JSON list ({e})") from e
         for cast in (int, float):
             try:
                 value = cast(text)
@@ -189,8 +192,7 @@ def env_kwargs(items: Sequence[str]) -> dict:
 
 
 # ------------------------------------------------------------------------- trained-policy episodes
-def method_backend(method: str) -> dict:
-    """The ``backend`` options of the shipped method recipe ``recipes/method/<method>.yaml``."""
+def _method_block(method: str, block: str) -> dict:
     from omegaconf import OmegaConf
 
     import onetwovla
@@ -198,19 +200,39 @@ def method_backend(method: str) -> dict:
     path = Path(onetwovla.__file__).parent / "recipes" / "method" / f"{method}.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no method recipe {method!r}")
-    return dict(OmegaConf.to_container(OmegaConf.load(path)).get("backend") or {})
+    return dict(OmegaConf.to_container(OmegaConf.load(path)).get(block) or {})
 
 
-def load_policy(run: str, method: str, task: str, reasoner: str | None = None, backend: dict | None = None):
+def method_backend(method: str) -> dict:
+    """The ``backend`` options of the shipped method recipe ``recipes/method/<method>.yaml``."""
+    return _method_block(method, "backend")
+
+
+def method_policy(method: str) -> dict:
+    """The ``policy`` options (``PolicyConfig``) of the shipped method recipe."""
+    return _method_block(method, "policy")
+
+
+def load_policy(
+    run: str,
+    method: str,
+    task: str,
+    reasoner: str | None = None,
+    backend: dict | None = None,
+    policy: dict | None = None,
+):
     """The evaluator's policy and state layout for a trained run or checkpoint folder
     (``reasoner``: System Two's run for ``method="dual_system"``; ``backend``: ``ModelBackend``
-    options, by default the method recipe's ``backend``, e.g. its ``noise_scale``)."""
+    options, by default the method recipe's ``backend``, e.g. its ``noise_scale``; ``policy``:
+    ``PolicyConfig`` options, by default the method recipe's ``policy``, e.g. its ``gripper_split``)."""
     from onetwovla.eval.recipe import build_policy
 
     if backend is None:
         backend = method_backend(method)
+    if policy is None:
+        policy = method_policy(method)
     cfg = {
-        "method": {"name": method, "policy": {}, "reasoner_run": reasoner, "backend": backend or {}},
+        "method": {"name": method, "policy": policy, "reasoner_run": reasoner, "backend": backend or {}},
         "task": {"name": task, "required_fields": None},
         "run_dir": run,
     }

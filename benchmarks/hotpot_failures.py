@@ -5,6 +5,8 @@ baseline) while a gym wrapper logs the simulator's task state whenever it change
 ingredients in the strainer, what the gripper holds, whether the strainer was lifted, the failure
 count and the failed ingredient. Each failed episode then gets one stage, the first that applies:
 
+- ``ingredient dropped, not put in``: the gripper let go of an ingredient it carried somewhere
+  other than the strainer (a drop on the way, or on its own plate), and it never went in after;
 - ``false finish at the lift``: the strainer was held but never lifted, and the policy's
   reasoning had declared the task done (it stood still from then on);
 - ``strainer held, not lifted``: the same without that claim;
@@ -15,7 +17,8 @@ count and the failed ingredient. Each failed episode then gets one stage, the fi
 - ``other``: anything else (an ingredient never grasped, a drop elsewhere).
 
 Also, over all episodes: missed ingredient grasps and how many of them were recovered (the
-ingredient went into the strainer after the miss), false finishes, and where the gripper closed
+ingredient went into the strainer after the miss), ingredients let go of outside the strainer,
+false finishes, and where the gripper closed
 at each miss relative to the grasp point (the strainer handle's or the ingredient's): the median
 horizontal distance and height (the gripper captures within 2.2 cm both ways); and every close on
 nothing beside an ingredient, retries included, measured from the ingredient and from its plate's
@@ -24,13 +27,14 @@ and, in the episodes that held the strainer and never lifted it, the highest poi
 strainer reached, from the lift height (a policy that stops just short of it).
 
     MUJOCO_GL=egl python benchmarks/hotpot_failures.py LABEL=RUN[:METHOD] [...] [--episodes 20]
-        [--dataset DIR] [--env key=value] [--seed-base 1000000] [--torch-seeds 0 1]
-        [--noise-scale S] [--out-dir DIR]
+        [--dataset DIR] [--env key=value] [--policy key=value] [--seed-base 1000000]
+        [--torch-seeds 0 1] [--noise-scale S] [--out-dir DIR]
 
 ``RUN`` is a run or checkpoint folder, ``METHOD`` ``onetwovla`` (default) or ``flat``;
 ``--dataset`` excludes that dataset's collection seeds, as ``onetwovla-eval`` does; each of
 ``--torch-seeds`` (the flow noise, ``onetwovla-eval``'s ``eval.torch_seed``) evaluates the same
-held-out env seeds again, and the table sums over them.
+held-out env seeds again, and the table sums over them. The policy runs with the method recipe's
+``policy`` options; ``--policy key=value`` (repeatable) changes one, e.g. ``gripper_split=null``.
 """
 
 from __future__ import annotations
@@ -49,9 +53,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import Report, env_kwargs, header_lines, load_policy, method_backend  # noqa: E402
+from bench_common import Report, env_kwargs, header_lines, load_policy, method_backend, method_policy  # noqa: E402
 
 STAGES = (
+    "ingredient dropped, not put in",
     "false finish at the lift",
     "strainer held, not lifted",
     "lifted, not a success",
@@ -136,6 +141,17 @@ class TaskLog(gym.Wrapper):
             self._closes.append((100.0 * d, 100.0 * float(np.hypot(*(ee - plate)))))
 
 
+def drops(rows: Sequence[tuple]) -> list[tuple[str, int]]:
+    """``(ingredient, row index)`` wherever the gripper let go of an ingredient it carried and the
+    ingredient did not land in the strainer."""
+    out = []
+    for i in range(1, len(rows)):
+        held = rows[i - 1][2]
+        if held not in (None, "strainer") and rows[i][2] != held and held not in rows[i][1]:
+            out.append((held, i))
+    return out
+
+
 def classify(rows: Sequence[tuple], success: bool, claimed_finished: bool) -> tuple[str | None, int, int]:
     """``(stage, ingredient misses, of them recovered)`` of one episode's :class:`TaskLog` rows;
     ``stage`` is None for a success."""
@@ -158,16 +174,19 @@ def classify(rows: Sequence[tuple], success: bool, claimed_finished: bool) -> tu
         return None, misses, recovered
     held_strainer = any(r[2] == "strainer" for r in rows)
     lifted = any(r[3] for r in rows)
-    if held_strainer and not lifted:
-        stage = STAGES[0] if claimed_finished else STAGES[1]
+    lost = any(not any(food in r[1] for r in rows[i:]) for food, i in drops(rows))
+    if lost:
+        stage = STAGES[0]
+    elif held_strainer and not lifted:
+        stage = STAGES[1] if claimed_finished else STAGES[2]
     elif lifted:
-        stage = STAGES[2]
-    elif handle_miss:
         stage = STAGES[3]
-    elif recovered < misses:
+    elif handle_miss:
         stage = STAGES[4]
-    else:
+    elif recovered < misses:
         stage = STAGES[5]
+    else:
+        stage = STAGES[6]
     return stage, misses, recovered
 
 
@@ -182,7 +201,8 @@ def run_one(run: str, method: str, args) -> dict:
     backend = method_backend(method)
     if args.noise_scale is not None:
         backend["noise_scale"] = args.noise_scale
-    policy, layout = load_policy(run, method, "Hotpot", backend=backend)
+    policy_cfg = {**method_policy(method), **args.policy}
+    policy, layout = load_policy(run, method, "Hotpot", backend=backend, policy=policy_cfg)
     cfg = EvalConfig(
         task="Hotpot",
         episodes=args.episodes,
@@ -199,6 +219,7 @@ def run_one(run: str, method: str, args) -> dict:
         misses=0,
         recovered=0,
         false_finishes=0,
+        dropped=0,
         per_seed=[],
         offsets=[],
         closes=[],
@@ -219,9 +240,10 @@ def run_one(run: str, method: str, args) -> dict:
             out["misses"] += m
             out["recovered"] += rec
             out["false_finishes"] += r.claimed_finished and not r.success
+            out["dropped"] += len(drops(TaskLog.logs[r.seed]))
             if stage is not None:
                 out[stage] += 1
-            if stage in STAGES[:2]:
+            if stage in STAGES[1:3]:
                 out["short_lifts"].append(TaskLog.peak_lift[r.seed])
             out["offsets"] += TaskLog.miss_offsets.get(r.seed, [])
             out["closes"] += TaskLog.empty_closes.get(r.seed, [])
@@ -234,6 +256,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--dataset", default=None, help="exclude this dataset's collection seeds")
     p.add_argument("--env", action="append", default=[], help="env constructor key=value")
+    p.add_argument(
+        "--policy", action="append", default=[], help="PolicyConfig key=value over the method recipe's"
+    )
     p.add_argument("--seed-base", type=int, default=1_000_000)
     p.add_argument("--torch-seeds", type=int, nargs="+", default=[0], help="flow-noise seeds")
     p.add_argument(
@@ -246,6 +271,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = p.parse_args(argv)
     try:
         args.env = env_kwargs(args.env)
+        args.policy = env_kwargs(args.policy, "--policy")
     except ValueError as e:
         p.error(str(e))
     torch.set_num_threads(1)
@@ -264,6 +290,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 f"{s['successes']}/{s['episodes']} ({', '.join(map(str, s['per_seed']))})",
                 *(s[k] for k in STAGES),
                 f"{s['recovered']}/{s['misses']}",
+                s["dropped"],
                 s["false_finishes"],
             ]
         )
@@ -281,7 +308,15 @@ def main(argv: Sequence[str] | None = None) -> None:
             [label, len(short), med(short), f"{min(short):.1f} to {max(short):.1f}" if short else "-"]
         )
     rep.table(
-        ["run", "success (per torch seed)", *STAGES, "ingredient misses recovered", "false finishes"], rows
+        [
+            "run",
+            "success (per torch seed)",
+            *STAGES,
+            "ingredient misses recovered",
+            "ingredients let go outside the strainer",
+            "false finishes",
+        ],
+        rows,
     )
     rep.add("Where the gripper closed at the misses, from the grasp point (median, cm; height + above):")
     rep.table(["run", "missed grasp", "misses", "horizontal", "height"], offset_rows)
@@ -295,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         close_rows,
     )
     rep.add(
-        "The episodes that held the strainer and never lifted it (the first two stages): the highest "
+        "The episodes that held the strainer and never lifted it (the second and third stages): the highest "
         "point the held strainer reached, from the lift height (mm; below is negative):"
     )
     rep.table(["run", "episodes", "median", "range"], lift_rows)

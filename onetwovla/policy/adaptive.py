@@ -98,6 +98,13 @@ class PolicyConfig:
     most (``onetwovla.eval.episodes.STALL_STEPS``)."""
     unstick_noise: float = 1.0
     unstick_radius: float = L.STAY_M
+    gripper_split: float | None = None
+    """Gripper command (the action's last column) between open and closed, e.g. half the opening.
+    A closed gripper (last step's command at or below this value) stays closed while the chunks
+    covering a step disagree about it (some propose it above, some below) instead of taking their
+    mean: the mean of an open and a closed proposal half-opens it, and a half-open gripper drops
+    what it holds. It opens once every covering chunk proposes it open. Closing is the plain mean,
+    as before. ``None``: the plain weighted mean everywhere (ACT)."""
 
     def __post_init__(self) -> None:
         if self.method not in ("onetwovla", "flat", "dual_system"):
@@ -112,6 +119,10 @@ class PolicyConfig:
             raise ValueError(
                 "PolicyConfig.unstick_after and unstick_noise must be >= 0 and unstick_radius > 0, got "
                 f"{self.unstick_after}, {self.unstick_noise}, {self.unstick_radius}"
+            )
+        if self.gripper_split is not None and not math.isfinite(self.gripper_split):
+            raise ValueError(
+                f"PolicyConfig.gripper_split must be a finite width or None, got {self.gripper_split}"
             )
         if (
             sorted(self.state_offsets, reverse=True) != list(self.state_offsets)
@@ -326,6 +337,12 @@ class _StatefulPolicy(TensorDictModuleBase):
         ens_action, covered = ensemble.current(st[L.CHUNKS], st[L.CHUNK_AGE], self.cfg.ensemble_k)
         hold = hold | st[L.FINISHED] | ~covered
         action = torch.where(hold[:, None], self._hold_action(td), ens_action)
+        if self.cfg.gripper_split is not None:
+            agree = ensemble.agree(st[L.CHUNKS], st[L.CHUNK_AGE], self.cfg.gripper_split)
+            closed = st[L.GRIPPER_COMMAND] <= self.cfg.gripper_split
+            keep = closed & ~agree & ~hold & ~fresh
+            action[:, -1] = torch.where(keep, st[L.GRIPPER_COMMAND], action[:, -1])
+        st[L.GRIPPER_COMMAND] = action[:, -1].clone()
         ensemble.advance(st[L.CHUNK_AGE])
         st[L.SINCE_QUERY] += 1
 

@@ -64,6 +64,18 @@ def current(chunks: torch.Tensor, age: torch.Tensor, k: float) -> tuple[torch.Te
     return action, valid.any(-1)
 
 
+def agree(chunks: torch.Tensor, age: torch.Tensor, split: float, dim: int = -1) -> torch.Tensor:
+    """``(B,)``: every chunk covering this step proposes column ``dim`` on the same side of ``split``
+    (all above it, or none). True where no chunk covers the step."""
+    B, M, H, D = chunks.shape
+    valid = (age >= 0) & (age < H)
+    a_idx = age.clamp(0, H - 1)
+    col = torch.gather(chunks[..., dim], 2, a_idx[:, :, None]).squeeze(2)  # (B, M)
+    above = (col > split) & valid
+    below = (col <= split) & valid
+    return ~(above.any(-1) & below.any(-1))
+
+
 def advance(age: torch.Tensor) -> None:
     """One control step passes (in place)."""
     age[age >= 0] += 1

@@ -20,6 +20,7 @@ key                                dtype    shape (per env)  meaning
 ``policy.chunks``                  float32  (M_e, H_a, D_a)  temporal-ensemble buffer, newest first
 ``policy.chunk_age``               int64    (M_e,)           steps since each chunk (-1 empty)
 ``policy.since_query``             int64    ()               control steps since the model last acted
+``policy.gripper_command``         float32  ()               the gripper command executed last step
 ``policy.consecutive_reasoning``   int64    ()               reasoning calls since the last action
 ``policy.started`` / ``finished``  bool     ()               reasoned once / R said the task is done
 ``policy.hold_steps``              int64    ()               steps left standing still (reasoning latency)
@@ -89,6 +90,7 @@ FINISHED = "policy.finished"
 HOLD_STEPS = "policy.hold_steps"
 IN_PLACE = "policy.in_place"
 PLACE_ANCHOR = "policy.place_anchor"
+GRIPPER_COMMAND = "policy.gripper_command"
 NUM_REASONING = "policy.num_reasoning"
 NUM_UNPARSEABLE = "policy.num_unparseable"
 NUM_TRUNCATED = "policy.num_truncated"
@@ -174,6 +176,7 @@ class StateLayout:
             HOLD_STEPS: ((), i64, 0),
             IN_PLACE: ((), i64, 0),
             PLACE_ANCHOR: ((self.state_dim,), f32, 0),
+            GRIPPER_COMMAND: ((), f32, 0),
             NUM_REASONING: ((), i64, 0),
             NUM_UNPARSEABLE: ((), i64, 0),
             NUM_TRUNCATED: ((), i64, 0),

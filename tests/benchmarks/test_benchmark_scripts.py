@@ -141,7 +141,7 @@ def test_decision_frames_files_frames_by_interval_kind():
 
 
 def test_hotpot_failures_files_each_failed_episode_under_one_stage():
-    from hotpot_failures import STAGES, classify
+    from hotpot_failures import STAGES, classify, drops
 
     beef, both = frozenset({"beef"}), frozenset({"beef", "cabbage"})
     # (step, in strainer, held, lifted, failures, failed ingredient)
@@ -149,16 +149,25 @@ def test_hotpot_failures_files_each_failed_episode_under_one_stage():
     to_lift = [*start, (40, beef, None, False, 0, None), (90, both, None, False, 0, None)]
     held = [*to_lift, (120, both, "strainer", False, 0, None)]
     assert classify([*held, (126, both, "strainer", True, 0, None)], True, True) == (None, 0, 0)
-    assert classify(held, False, True)[0] == STAGES[0]  # declared done holding an unlifted strainer
-    assert classify(held, False, False)[0] == STAGES[1]
-    assert classify([*held, (122, both, "strainer", True, 0, None)], False, True)[0] == STAGES[2]
-    assert classify([*to_lift, (118, both, None, False, 1, None)], False, False)[0] == STAGES[3]
+    assert classify(held, False, True)[0] == STAGES[1]  # declared done holding an unlifted strainer
+    assert classify(held, False, False)[0] == STAGES[2]
+    assert classify([*held, (122, both, "strainer", True, 0, None)], False, True)[0] == STAGES[3]
+    assert classify([*to_lift, (118, both, None, False, 1, None)], False, False)[0] == STAGES[4]
     # a missed ingredient: recovered when it goes in afterwards, else the episode's stage
     missed = [(1, frozenset(), None, False, 0, None), (18, frozenset(), None, False, 1, "beef")]
-    assert classify(missed, False, False) == (STAGES[4], 1, 0)
+    assert classify(missed, False, False) == (STAGES[5], 1, 0)
     regrasped = [*missed, (60, frozenset(), "beef", False, 1, None), (80, beef, None, False, 1, None)]
-    assert classify(regrasped, False, False) == (STAGES[5], 1, 1)
-    assert classify([*regrasped, (200, beef, None, False, 2, "cabbage")], False, False) == (STAGES[4], 2, 1)
+    assert classify(regrasped, False, False) == (STAGES[6], 1, 1)
+    assert classify([*regrasped, (200, beef, None, False, 2, "cabbage")], False, False) == (STAGES[5], 2, 1)
+    # the cabbage let go of on the way and never put in: that stage first, whatever came after
+    dropped = [*start, (40, beef, None, False, 0, None), (70, beef, "cabbage", False, 0, None)]
+    dropped += [(77, beef, None, False, 0, None), (120, beef, "strainer", False, 0, None)]
+    assert drops(dropped) == [("cabbage", 4)] and drops(held) == []  # into the strainer: no drop
+    assert classify(dropped, False, True)[0] == STAGES[0]
+    # taken up again and put in: a drop, but the episode fails at a later stage
+    again = [*dropped[:5], (90, beef, "cabbage", False, 0, None), (110, both, None, False, 0, None)]
+    assert drops(again) == [("cabbage", 4)]
+    assert classify([*again, (130, both, "strainer", False, 0, None)], False, False)[0] == STAGES[2]
 
 
 def test_env_kwargs_casts_numbers_and_names_a_bad_option():
@@ -170,6 +179,9 @@ def test_env_kwargs_casts_numbers_and_names_a_bad_option():
     with pytest.raises(ValueError, match="food_miss_prob"):
         env_kwargs(["food_miss_prob"])
     assert env_kwargs(["oil_place=[-0.15,0.08]"]) == {"oil_place": [-0.15, 0.08]}
+    assert env_kwargs(["gripper_split=null"], "--policy") == {"gripper_split": None}
+    with pytest.raises(ValueError, match="--policy 'gripper_split'"):
+        env_kwargs(["gripper_split"], "--policy")
     with pytest.raises(ValueError, match="oil_place.*JSON"):
         env_kwargs(["oil_place=[-0.15,"])
 

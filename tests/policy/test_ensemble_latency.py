@@ -59,3 +59,17 @@ def test_latency_model_paper_fit_and_json(tmp_path):
     assert LatencyModel.from_json(tmp_path / "lat.json") == fit
     with pytest.raises(ValueError, match="two"):
         LatencyModel.fit([(10, 0.2)], act_s=0.01)
+
+
+def test_agree_says_whether_every_covering_chunk_is_on_one_side_of_the_split():
+    """Three envs, two slots, H = 4: both proposals closed; one open and one closed; one slot empty."""
+    chunks = torch.zeros(3, 2, 4, 2)
+    chunks[1, 0, :, 1] = 0.08  # env 1: the newest chunk opens, the older one stays closed
+    chunks[2, 0, :, 1] = 0.08  # env 2: the same, but its older slot is empty
+    chunks[:, :, :, 0] = 0.5  # the other column never matters
+    age = torch.tensor([[0, 2], [1, 3], [1, -1]])
+    assert ensemble.agree(chunks, age, 0.04).tolist() == [True, False, True]
+    # the proposal for this step is read at each chunk's age: env 1's older chunk opens at its step 3
+    chunks[1, 1, 3, 1] = 0.08
+    assert ensemble.agree(chunks, age, 0.04).tolist() == [True, True, True]
+    assert ensemble.agree(chunks, torch.full((3, 2), -1), 0.04).all()  # nothing covers the step

@@ -194,6 +194,37 @@ def test_a_robot_in_place_too_long_gets_its_next_chunks_with_noise(step, want):
         PolicyConfig(unstick_after=-1)
 
 
+class _GripperSchedule(FakeBackend):
+    """Each act call's chunk holds the gripper at the next value of ``widths``."""
+
+    def __init__(self, widths):
+        super().__init__(chunk_value=0.0)
+        self.widths = list(widths)
+
+    def act(self, cache, state, noise_scale=None):
+        out = super().act(cache, state, noise_scale)
+        out[..., 6] = self.widths.pop(0)
+        return out
+
+
+@pytest.mark.parametrize("split", [None, 0.03])
+def test_a_closed_gripper_opens_only_when_every_covering_chunk_says_open(split):
+    """H = 4, a chunk every 2 steps (two overlap), chunk grippers open, closed, closed, open, open.
+    The mean half-closes the gripper where an open and a closed chunk overlap (steps 3-4) and
+    half-opens it again at steps 7-8. With gripper_split closing is that same mean, but the closed
+    gripper stays closed at steps 7-8 and opens at step 9, where both covering chunks say open."""
+    layout = StateLayout(max_objects=K, object_dim=D_OBJ, action_horizon=4, ensemble_slots=2, image_size=8)
+    be = _GripperSchedule([0.08, 0.0, 0.0, 0.08, 0.08])
+    cfg = PolicyConfig(replan_every=2, ensemble_k=0.0, gripper_split=split)
+    td = _env(horizon=12, layout=layout).rollout(10, OneTwoPolicy(be, cfg, layout), break_when_any_done=False)
+    grip = [round(float(g), 4) for g in td["action"][1:, 6]]
+    if split is None:
+        assert grip == [0.08, 0.08, 0.04, 0.04, 0.0, 0.0, 0.04, 0.04, 0.08]
+    else:
+        assert grip == [0.08, 0.08, 0.04, 0.04, 0.0, 0.0, 0.0, 0.0, 0.08]
+        assert td["next", L.GRIPPER_COMMAND][1:].tolist() == pytest.approx(grip)
+
+
 def test_finished_reasoning_stops_the_robot():
     done = ReasoningContent(scene="Done.", plan=("Reach.",), history=("Reach.",), next_step="Task finished.")
     be = FakeBackend(chunk_value=0.5, reason=lambda t: done.render())
@@ -274,6 +305,8 @@ def test_env_whose_object_rows_differ_from_the_policys_is_refused_by_name():
 def test_policy_config_errors_name_the_field():
     with pytest.raises(ValueError, match="method"):
         PolicyConfig(method="pi0")
+    with pytest.raises(ValueError, match="gripper_split"):
+        PolicyConfig(gripper_split=float("nan"))
     with pytest.raises(ValueError, match="state_offsets"):
         OneTwoPolicy(FakeBackend(), PolicyConfig(state_offsets=(1, 0)), LAYOUT)
     with pytest.raises(ValueError, match="dual_system"):

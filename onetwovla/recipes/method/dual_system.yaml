@@ -12,6 +12,7 @@ policy:
   method: dual_system
   replan_every: 4
   ensemble_k: 0.01
+  gripper_split: 0.04                      # a closed gripper opens once every overlapping chunk says open (onetwovla.yaml)
 dual: {call_every: 20, min_latency_steps: 1}
 backend: {max_reasoning_tokens: 160, noise_scale: 0.0}   # System One: the flow from zero noise (not measured at other scales; see onetwovla.yaml)
 timing: parallel

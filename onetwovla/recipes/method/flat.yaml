@@ -12,6 +12,7 @@ policy:
   method: flat
   replan_every: 4
   ensemble_k: 0.01
+  gripper_split: 0.04                      # a closed gripper opens once every overlapping chunk says open (onetwovla.yaml)
 # the flow from zero noise (at 0.5 flat scored 17/20 on Hotpot against 18/20 at 0). OneTwoVLA's
 # escape from a stall (+method.policy.unstick_after=20) left two flat checkpoints as they were: Hotpot
 # 20/20, hotpot_recovery 8/20 with the same 2 stalls (docs/results.md).

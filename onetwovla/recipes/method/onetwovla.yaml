@@ -58,6 +58,7 @@ policy:                                    # onetwovla.policy.PolicyConfig
   hold_for_latency: false                  # true: stand still for the modelled reasoning latency
   unstick_after: 20                        # steps within 1 cm after which chunks are sampled at unstick_noise
   unstick_noise: 1.0
+  gripper_split: 0.04                      # half the tasks' 8 cm opening: see below
 # noise_scale 0: each chunk is the flow integrated from zero noise (as ACT decodes with a zero
 # latent); 1.0 samples the learned distribution, as pi0 does. On Hotpot 0 left fewer missed grasps
 # (docs/results.md). But a deterministic policy that proposes a hold at a still state sees that
@@ -67,5 +68,14 @@ policy:                                    # onetwovla.policy.PolicyConfig
 # most): 64/80 on those checkpoints and 60/80 on four Hotpot ones, where 0 alone gave 60/80 and
 # 0.5 everywhere 53/80 and 50/80 (docs/results.md, "Zero flow noise stalls OneTwoVLA where it held
 # still"). method.policy.unstick_after=0 turns it off.
+# gripper_split: a closed gripper stays closed while the two overlapping chunks disagree about it
+# (one proposes it open, one closed), and opens once both say open; closing is the ensemble's mean
+# as before. The mean of an open and a closed proposal is 4 cm, wider than every Hotpot ingredient
+# plus the 6 mm slack that releases it: on hotpot_hri one new chunk proposing "open" a few steps
+# after a grasp dropped the vegetable back on its plate, and the policy went on as if it had been
+# put in. Evaluated on the same checkpoints and seeds: hotpot_hri 159/160 against 151/160
+# (two training seeds, 80 episodes each; 0 false finishes against 6), hotpot_regrasp 22/40
+# against 20/40 (docs/results.md, "A closed gripper opens only when the chunks agree").
+# method.policy.gripper_split=null is the plain mean.
 backend: {max_reasoning_tokens: 160, temperature: 0.0, noise_scale: 0.0}
 timing: sequential                         # the robot stands still while it reasons
