@@ -49,28 +49,31 @@ def clear(age: torch.Tensor, mask: torch.Tensor) -> None:
     age[mask] = -1
 
 
+def proposals(chunks: torch.Tensor, age: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each slot's action for this step ``(B, M, D)`` and whether the slot covers it ``(B, M)``."""
+    B, M, H, D = chunks.shape
+    valid = (age >= 0) & (age < H)
+    a_idx = age.clamp(0, H - 1)
+    return torch.gather(chunks, 2, a_idx[:, :, None, None].expand(B, M, 1, D)).squeeze(2), valid
+
+
 def current(chunks: torch.Tensor, age: torch.Tensor, k: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Ensembled action for this step ``(B, D)`` and whether any chunk covered it ``(B,)``."""
-    B, M, H, D = chunks.shape
-    valid = (age >= 0) & (age < H)  # (B, M)
-    a_idx = age.clamp(0, H - 1)
-    proposals = torch.gather(chunks, 2, a_idx[:, :, None, None].expand(B, M, 1, D)).squeeze(2)  # (B, M, D)
+    props, valid = proposals(chunks, age)
     # rank 0 = oldest valid proposal (largest age), as in ACT
     older = (age[:, None, :] > age[:, :, None]) & valid[:, None, :]  # (B, M, M): slot j older than slot m
     rank = older.sum(-1).to(chunks.dtype)  # (B, M)
     w = torch.exp(-k * rank) * valid.to(chunks.dtype)
     denom = w.sum(-1, keepdim=True)
-    action = (w[..., None] * proposals).sum(1) / denom.clamp_min(1e-12)
+    action = (w[..., None] * props).sum(1) / denom.clamp_min(1e-12)
     return action, valid.any(-1)
 
 
 def agree(chunks: torch.Tensor, age: torch.Tensor, split: float, dim: int = -1) -> torch.Tensor:
     """``(B,)``: every chunk covering this step proposes column ``dim`` on the same side of ``split``
     (all above it, or none). True where no chunk covers the step."""
-    B, M, H, D = chunks.shape
-    valid = (age >= 0) & (age < H)
-    a_idx = age.clamp(0, H - 1)
-    col = torch.gather(chunks[..., dim], 2, a_idx[:, :, None]).squeeze(2)  # (B, M)
+    props, valid = proposals(chunks, age)
+    col = props[..., dim]  # (B, M)
     above = (col > split) & valid
     below = (col <= split) & valid
     return ~(above.any(-1) & below.any(-1))
