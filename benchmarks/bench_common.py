@@ -161,9 +161,10 @@ def add_episode_args(p) -> None:
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
 
 
-def env_kwargs(items: Sequence[str], option: str = "--env") -> dict:
-    """Keyword arguments from repeated ``key=value`` options (``--env``: env constructor arguments;
-    ints and floats cast, ``[...]`` read as a JSON list, ``null`` as None)."""
+def key_values(items: Sequence[str], option: str = "--env") -> dict:
+    """Keyword arguments from repeated ``key=value`` options (``--env``: env constructor arguments,
+    ``--policy``: ``PolicyConfig`` options; ints and floats cast, ``[...]`` read as a JSON list,
+    ``null`` as None)."""
     out: dict = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -193,14 +194,15 @@ def env_kwargs(items: Sequence[str], option: str = "--env") -> dict:
 
 # ------------------------------------------------------------------------- trained-policy episodes
 def _method_block(method: str, block: str) -> dict:
-    from omegaconf import OmegaConf
-
+    """One block of the method recipe as the recipes compose it (its Hydra defaults applied, so
+    ``onetwovla_vl`` gets the blocks it inherits from ``onetwovla``)."""
     import onetwovla
+    from onetwovla.cli._jobs import compose_recipe
 
     path = Path(onetwovla.__file__).parent / "recipes" / "method" / f"{method}.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no method recipe {method!r}")
-    return dict(OmegaConf.to_container(OmegaConf.load(path)).get(block) or {})
+    return dict(compose_recipe([f"method={method}"])["method"].get(block) or {})
 
 
 def method_backend(method: str) -> dict:

@@ -37,8 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
     Report,
     add_episode_args,
-    env_kwargs,
     header_lines,
+    key_values,
     load_policy,
     policy_episodes,
 )
@@ -101,7 +101,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     try:
-        env = env_kwargs(args.env)
+        env = key_values(args.env)
     except ValueError as e:
         p.error(str(e))
     seeds = [args.seed_base + i for i in range(args.episodes)]

@@ -39,8 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
     Report,
     add_episode_args,
-    env_kwargs,
     header_lines,
+    key_values,
     labelled_runs,
     load_policy,
     policy_episodes,
@@ -107,7 +107,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     try:
-        env = env_kwargs(args.env)
+        env = key_values(args.env)
         runs = labelled_runs(p, args.runs, "method=RUN")
     except ValueError as e:
         p.error(str(e))

@@ -53,7 +53,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import Report, env_kwargs, header_lines, load_policy, method_backend, method_policy  # noqa: E402
+from bench_common import Report, header_lines, key_values, load_policy, method_backend, method_policy  # noqa: E402
 
 STAGES = (
     "ingredient dropped, not put in",
@@ -270,8 +270,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--out-dir", type=Path, default=None)
     args = p.parse_args(argv)
     try:
-        args.env = env_kwargs(args.env)
-        args.policy = env_kwargs(args.policy, "--policy")
+        args.env = key_values(args.env)
+        args.policy = key_values(args.policy, "--policy")
     except ValueError as e:
         p.error(str(e))
     torch.set_num_threads(1)

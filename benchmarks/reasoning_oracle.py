@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import RESULTS_DIR, Report, env_kwargs, header_lines, load_policy, policy_episodes  # noqa: E402
+from bench_common import RESULTS_DIR, Report, header_lines, key_values, load_policy, policy_episodes  # noqa: E402
 
 SWAPS = {
     "top-left": "bottom-right",
@@ -162,7 +162,7 @@ def main() -> None:
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args()
     try:
-        env = env_kwargs(args.env)
+        env = key_values(args.env)
     except ValueError as e:
         p.error(str(e))
     torch.set_num_threads(args.threads)

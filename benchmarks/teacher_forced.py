@@ -45,8 +45,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import (  # noqa: E402
     Report,
     add_episode_args,
-    env_kwargs,
     header_lines,
+    key_values,
     labelled_runs,
     load_policy,
     policy_episodes,
@@ -134,7 +134,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     seeds = [args.seed_base + i for i in range(args.episodes)]
-    env = env_kwargs(args.env)
+    env = key_values(args.env)
     rep = Report("teacher_forced", args.out_dir)
     rep.add(
         *header_lines("Teacher-forced action precision"),

@@ -15,7 +15,7 @@ import torch
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 
-from bench_common import env_kwargs, paired_ratio, quartiles, time_rounds  # noqa: E402
+from bench_common import key_values, paired_ratio, quartiles, time_rounds  # noqa: E402
 
 
 def test_quartiles_and_paired_ratio():
@@ -170,20 +170,31 @@ def test_hotpot_failures_files_each_failed_episode_under_one_stage():
     assert classify([*again, (130, both, "strainer", False, 0, None)], False, False)[0] == STAGES[2]
 
 
-def test_env_kwargs_casts_numbers_and_names_a_bad_option():
-    assert env_kwargs(["food_miss_prob=1.0", "max_episode_steps=300", "mode=hard"]) == {
+def test_key_values_casts_numbers_and_names_a_bad_option():
+    assert key_values(["food_miss_prob=1.0", "max_episode_steps=300", "mode=hard"]) == {
         "food_miss_prob": 1.0,
         "max_episode_steps": 300,
         "mode": "hard",
     }
     with pytest.raises(ValueError, match="food_miss_prob"):
-        env_kwargs(["food_miss_prob"])
-    assert env_kwargs(["oil_place=[-0.15,0.08]"]) == {"oil_place": [-0.15, 0.08]}
-    assert env_kwargs(["gripper_split=null"], "--policy") == {"gripper_split": None}
+        key_values(["food_miss_prob"])
+    assert key_values(["oil_place=[-0.15,0.08]"]) == {"oil_place": [-0.15, 0.08]}
+    assert key_values(["gripper_split=null"], "--policy") == {"gripper_split": None}
     with pytest.raises(ValueError, match="--policy 'gripper_split'"):
-        env_kwargs(["gripper_split"], "--policy")
+        key_values(["gripper_split"], "--policy")
     with pytest.raises(ValueError, match="oil_place.*JSON"):
-        env_kwargs(["oil_place=[-0.15,"])
+        key_values(["oil_place=[-0.15,"])
+
+
+def test_method_blocks_are_read_as_the_recipes_compose_them():
+    from bench_common import method_backend, method_policy
+
+    own = method_policy("onetwovla")
+    assert own["gripper_split"] == 0.04 and own["replan_every"] == 4
+    assert method_policy("onetwovla_vl") == own  # inherited through the method file's defaults
+    assert method_backend("onetwovla_vl") == method_backend("onetwovla") != {}
+    with pytest.raises(FileNotFoundError, match="no method recipe 'nope'"):
+        method_policy("nope")
 
 
 def test_reference_sensitivity_moves_only_the_chosen_visible_rows():
