@@ -387,6 +387,23 @@ class TabletopEnv(gym.Env):
         """
         self.reasoning_points.append({"frame": self.frame, "kind": kind, "content": content, **extra})
 
+    def slide_before_grasp(
+        self, pending: set[str], key_of, slide: float, event: str, near: float = 0.05
+    ) -> None:
+        """Injected missed grasps. Each object named in ``pending`` (``key_of(name)`` is its key)
+        whose grasp point the gripper comes within ``near`` m of slides ``slide`` m in a random
+        direction across its support, so the close that follows lands beside it. It then leaves
+        ``pending``, and ``event`` is emitted with its name (``what``) and the shift."""
+        for name in sorted(pending):
+            o = self.objects[key_of(name)]
+            if np.linalg.norm(self.ee_pos - o.grasp_point()) >= near:
+                continue
+            pending.discard(name)
+            a = self.np_random.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(a), np.sin(a)]) * slide
+            o.pos = o.pos + np.r_[d, 0.0]
+            self.emit(event, what=name, shift=d.round(4).tolist())
+
     def lift_held(self, up: bool, frames: int = LIFT_HOLD) -> bool:
         """Whether ``up`` (an object held above the task's lift height) has held on every frame
         of the last ``frames``. A task calls it on every frame from ``update_task``, ``False``

@@ -242,7 +242,7 @@ class CocktailExpert(ScriptedExpert):
         if env.ask:
             self.say(QUESTION)
             yield from self.wait_until(lambda: env.known, max_steps=30)
-        for _ in range(8):
+        for _ in range(16):  # every pour, the interruption's put-back and one miss per bottle
             todo = env.remaining()
             if not todo:
                 break

@@ -18,6 +18,7 @@ CASES = [
     ("Hotpot", {"interaction": True}),
     ("Cocktail", {"ask": True}),
     ("Cocktail", {"interruption": True}),
+    ("Cocktail", {"miss_prob": 1.0}),
     ("TomatoEgg", {"slip_prob": 1.0}),
     ("TomatoEgg", {"slip_prob": 1.0, "miss_prob": 1.0}),
     ("GroundingSingle", {}),

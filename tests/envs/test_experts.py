@@ -219,12 +219,13 @@ def test_tomato_egg_bottle_spread_widens_the_placements_and_the_expert_follows()
     assert run_expert(far, seed=5).success
 
 
-def _close_at(env, offset, widths=(0.08,) * 3 + (0.0,) * 4):
-    """Put the gripper at the oil bottle's grasp point plus ``offset``, then open and close it."""
+def _close_at(env, offset, key="oil", closed=0.0):
+    """Put the gripper at object ``key``'s grasp point plus ``offset``, then open and close it to
+    ``closed``."""
     u = env.unwrapped
-    u.ee_pos = u.objects["oil"].grasp_point() + np.asarray(offset)
+    u.ee_pos = u.objects[key].grasp_point() + np.asarray(offset)
     u._sync()
-    for width in widths:
+    for width in (0.08,) * 3 + (closed,) * 4:
         env.step(np.array([0, 0, 0, 0, 0, 0, width], np.float32))
     return [e for e in u.event_log if e["type"] == "failure"]
 
@@ -241,6 +242,61 @@ def test_tomato_egg_a_close_beside_a_bottle_is_a_failure_and_one_above_it_is_not
     assert _close_at(env, (0.0, 0.0, 0.06)) == []  # well above it (where a slipped bottle leaves the gripper)
     env.reset(seed=0)
     assert _close_at(env, (0.0, 0.0, 0.0)) == [] and env.unwrapped.held is env.unwrapped.objects["oil"]
+
+
+def test_cocktail_missed_bottle_grasps_are_retried_and_the_bottle_goes_back_to_its_slot():
+    from onetwovla.envs.tasks.cocktail import key_of, missed_text, retry_step
+
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False, miss_prob=1.0)
+    for s in range(2):
+        d = run_expert(env, seed=s)
+        u = env.unwrapped
+        assert d.success, s
+        slid = [e["what"] for e in d.events if e["type"] == "bottle_slid"]
+        fails = [e for e in d.events if e["type"] == "failure"]
+        assert slid == u.ingredients  # each first grasp misses, in the recipe's order
+        assert [e["what"] for e in fails] == ["bottle_grasp_missed"] * len(slid)
+        assert [e["ingredient"] for e in fails] == slid
+        for f in fails:  # the next grasp after each miss takes that bottle
+            nxt = next(e for e in d.events if e["type"] == "grasped" and e["frame"] > f["frame"])
+            assert nxt["object"] == key_of(f["ingredient"])
+        points = [p for p in d.points if p["kind"] == "failure"]
+        assert [p["frame"] for p in points] == [f["frame"] for f in fails]
+        for p, name in zip(points, slid, strict=True):
+            assert p["content"].scene.endswith(missed_text(name))
+            assert p["content"].next_step == retry_step(name)
+        for name in slid:  # returned to its slot, not to where it slid
+            o = u.objects[key_of(name)]
+            assert np.hypot(*(o.pos[:2] - u.home[name][:2])) < 0.01, name
+        assert u.task_info()["missed"] == len(slid)
+
+
+def test_cocktail_misses_without_injection_change_nothing():
+    a = run_expert(gym.make("onetwovla/Cocktail-v0", render_cameras=False), seed=3)
+    b = run_expert(gym.make("onetwovla/Cocktail-v0", render_cameras=False, miss_prob=0.0), seed=3)
+    assert (a.arrays["action"] == b.arrays["action"]).all() and a.events == b.events
+    with pytest.raises(ValueError, match="miss_prob=1.5"):
+        gym.make("onetwovla/Cocktail-v0", render_cameras=False, miss_prob=1.5)
+
+
+def test_cocktail_a_close_beside_a_bottle_is_a_failure_naming_it():
+    from onetwovla.envs.tasks.cocktail import key_of, retry_step
+
+    env = gym.make("onetwovla/Cocktail-v0", render_cameras=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    name = u.ingredients[0]
+    fails = _close_at(env, (0.035, 0.0, 0.0), key=key_of(name), closed=0.03)  # a policy's miss
+    assert [(e["what"], e["ingredient"]) for e in fails] == [("bottle_grasp_missed", name)] and u.held is None
+    (point,) = [p for p in u.reasoning_points if p["kind"] == "failure"]
+    assert point["frame"] == fails[0]["frame"] and point["content"].next_step == retry_step(name)
+    # the retry on the grasp point takes the bottle, and the miss is no longer in the reasoning
+    assert len(_close_at(env, (0.0, 0.0, 0.0), key=key_of(name), closed=0.03)) == 1
+    assert u.held is u.objects[key_of(name)]
+    assert u.reasoning().next_step == f"Pour the {name} into the glass."
+    assert "closed beside" not in u.reasoning().scene
+    env.reset(seed=0)
+    assert _close_at(env, (0.0, 0.0, 0.06), key=key_of(name), closed=0.03) == []  # well above it
 
 
 def test_hotpot_interaction_the_human_names_the_vegetable_after_the_question():

@@ -17,7 +17,14 @@ Switches:
   table and holds still there after returning each bottle. The observation after a pour is then the
   one before it (the bottle stands in its slot again, the glass shows nothing, the gripper is where
   the episode began): which bottle comes next can only be remembered. Without it the gripper's
-  place above the last slot tells the stage.
+  place above the last slot tells the stage;
+* ``miss_prob``: chance per bottle that its first grasp misses: the bottle slides ``BOTTLE_SLIDE``
+  across its shelf as the gripper comes down, so the gripper closes beside it. A grasp that closes
+  past a bottle's width beside it with nothing held is a failure whether injected or not (a
+  policy's missed grasp is one), with its own reasoning point ("But the gripper closed beside the
+  white rum.", next step "Retry to grasp the white rum."); the expert retries where the bottle
+  stands now and returns it to its slot after the pour. 0 by default: the default episodes are
+  those without the switch.
 """
 
 from __future__ import annotations
@@ -66,6 +73,8 @@ SHELVES = {"bottom": (0.24, 0.02), "top": (0.36, 0.12)}  # x, board top z
 GRASP_BELOW_TOP = 0.025
 POUR_STEPS = 5
 POUR_TILT = 1.2
+BOTTLE_SLIDE = 0.035  # m an injected miss moves the bottle along its shelf (TomatoEgg's, Hotpot's)
+MISS_ACROSS, MISS_HEIGHT = 0.07, 0.04  # a close with nothing held this near a bottle's grasp point misses it
 
 
 def key_of(name: str) -> str:
@@ -74,6 +83,14 @@ def key_of(name: str) -> str:
 
 def pour_step(name: str) -> str:
     return f"Pour the {name} into the glass."
+
+
+def missed_text(name: str) -> str:
+    return f"But the gripper closed beside the {name}."
+
+
+def retry_step(name: str) -> str:
+    return f"Retry to grasp the {name}."
 
 
 class CocktailEnv(TabletopEnv):
@@ -89,8 +106,12 @@ class CocktailEnv(TabletopEnv):
         recipe: str | None = None,
         pours: int | None = None,
         rest_between_pours: bool = False,
+        miss_prob: float = 0.0,
         **kwargs,
     ):
+        if not 0.0 <= float(miss_prob) <= 1.0:
+            raise ValueError(f"Cocktail: miss_prob={miss_prob} must lie in [0, 1]")
+        self.miss_prob = float(miss_prob)
         if recipe is not None and recipe not in RECIPES:
             raise ValueError(f"Cocktail: recipe {recipe!r} not in {sorted(RECIPES)}")
         if interruption and recipe not in (None, "Vodka Sunrise"):
@@ -172,6 +193,9 @@ class CocktailEnv(TabletopEnv):
         self.recipe_name = recipe
         self.ingredients = list(self.recipes[recipe])
         self.poured: list[str] = []
+        self.missed = 0
+        self.missed_bottle: str | None = None
+        self._last_width: float | None = None
         self.pour_count: dict[str, int] = {}
         self.returned: list[str] = []
         self.wrong: str | None = None
@@ -194,6 +218,10 @@ class CocktailEnv(TabletopEnv):
             self.plan = [pour_step(n) for n in self.ingredients]
             self.mark_reasoning("start", self.reasoning())
         self._held_since: int | None = None
+        # bottles whose first grasp will miss (drawn last, and only when on: the default episodes
+        # stay as they were)
+        p = self.miss_prob
+        self.miss_pending = {n for n in self.bottles if rng.random() < p} if p > 0 else set()
 
     def _interrupt_due(self) -> bool:
         h = self.held
@@ -218,6 +246,7 @@ class CocktailEnv(TabletopEnv):
 
     def on_grasped(self, obj: SceneObject) -> None:
         self._held_since = self.frame
+        self.missed_bottle = None
         if self.swapped and obj.entry.name == "lemon-flavored vodka" and SWAP_STEP not in self.done_steps:
             self.complete_step(SWAP_STEP)
             self.mark_reasoning("subtask", self.reasoning())
@@ -246,7 +275,32 @@ class CocktailEnv(TabletopEnv):
             self.plan = [*done, SWAP_STEP, pour_step("lemon-flavored vodka")]
             self.mark_reasoning("intervention", self.reasoning(), utterance=text)
 
+    def _grasp_misses(self) -> None:
+        """Injected misses (a bottle slides along its shelf as the gripper comes down on it) and
+        detected ones (the fingers closed past a bottle's width beside it, nothing held)."""
+        width, last = self.finger_width(), self._last_width
+        self._last_width = width
+        if self.held is not None:
+            return
+        self.slide_before_grasp(self.miss_pending, key_of, BOTTLE_SLIDE, "bottle_slid")
+        if last is None:
+            return
+        near: list[tuple[float, str]] = []
+        for name in self.bottles:
+            o = self.objects[key_of(name)]
+            if name in self.poured or not last > o.grasp_width - 0.004 >= width:
+                continue
+            d = o.grasp_point() - self.ee_pos
+            if np.hypot(d[0], d[1]) < MISS_ACROSS and abs(d[2]) < MISS_HEIGHT:
+                near.append((float(np.hypot(d[0], d[1])), name))
+        if near:
+            self.missed += 1
+            self.missed_bottle = min(near)[1]
+            self.emit("failure", what="bottle_grasp_missed", ingredient=self.missed_bottle)
+            self.mark_reasoning("failure", self.reasoning())
+
     def update_task(self) -> None:
+        self._grasp_misses()
         h = self.held
         if h is not None and h.key != "glass":
             glass = self.objects["glass"]
@@ -278,7 +332,11 @@ class CocktailEnv(TabletopEnv):
         return self.wrong is not None
 
     def task_info(self) -> dict:
-        return {"recipe": self.recipe_name if self.known else None, "poured": list(self.poured)}
+        return {
+            "recipe": self.recipe_name if self.known else None,
+            "poured": list(self.poured),
+            "missed": self.missed,
+        }
 
     # ------------------------------------------------------------------ words
     def location(self, name: str) -> str:
@@ -315,14 +373,20 @@ class CocktailEnv(TabletopEnv):
             parts.append(f"The {n} is {self.location(n)}.")
         if not parts:
             parts.append("All the ingredients are in the glass.")
+        if self.missed_bottle is not None:
+            parts.append(missed_text(self.missed_bottle))
         return " ".join(parts)
 
     def reasoning(self, answer: str | None = None) -> ReasoningContent:
         todo = [p for p in self.plan if p not in self.done_steps]
+        if self.missed_bottle is not None:  # the failure's reasoning until the bottle is held
+            nxt = retry_step(self.missed_bottle)
+        else:
+            nxt = todo[0] if todo else "The task is complete."
         return ReasoningContent(
             scene=self.scene(),
             plan=tuple(self.plan),
             history=tuple(self.done_steps),
-            next_step=todo[0] if todo else "The task is complete.",
+            next_step=nxt,
             human_answer=answer,
         )

@@ -207,15 +207,7 @@ class TomatoEggEnv(TabletopEnv):
         self._last_width = width
         if self.held is not None:
             return
-        for key in sorted(self.miss_pending):
-            o = self.objects[key]
-            if np.linalg.norm(self.ee_pos - o.grasp_point()) >= 0.05:
-                continue
-            self.miss_pending.discard(key)
-            a = self.np_random.uniform(0, 2 * np.pi)
-            d = np.array([np.cos(a), np.sin(a)]) * BOTTLE_SLIDE
-            o.pos = o.pos + np.r_[d, 0.0]
-            self.emit("bottle_slid", what=key, shift=d.round(4).tolist())
+        self.slide_before_grasp(self.miss_pending, str, BOTTLE_SLIDE, "bottle_slid")
         if last is None:
             return
         for key in BOTTLES:
