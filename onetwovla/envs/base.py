@@ -404,6 +404,24 @@ class TabletopEnv(gym.Env):
             o.pos = o.pos + np.r_[d, 0.0]
             self.emit(event, what=name, shift=d.round(4).tolist())
 
+    def closed_beside(
+        self, names, key_of, last_width: float, across: float = 0.07, height: float = 0.04
+    ) -> list[tuple[float, str]]:
+        """Missed grasps detected on this frame: each object named in ``names`` (``key_of(name)``
+        is its key) whose grasp width the fingers just closed past (from ``last_width`` to now,
+        4 mm of slack) with the tool point within ``across`` m sideways and ``height`` m in height
+        of its grasp point, as ``(distance across, name)`` in the order given. The caller checks
+        that nothing is held."""
+        width, out = self.finger_width(), []
+        for name in names:
+            o = self.objects[key_of(name)]
+            if not last_width > o.grasp_width - 0.004 >= width:
+                continue
+            d = o.grasp_point() - self.ee_pos
+            if np.hypot(d[0], d[1]) < across and abs(d[2]) < height:
+                out.append((float(np.hypot(d[0], d[1])), name))
+        return out
+
     def lift_held(self, up: bool, frames: int = LIFT_HOLD) -> bool:
         """Whether ``up`` (an object held above the task's lift height) has held on every frame
         of the last ``frames``. A task calls it on every frame from ``update_task``, ``False``

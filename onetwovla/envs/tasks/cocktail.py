@@ -285,14 +285,8 @@ class CocktailEnv(TabletopEnv):
         self.slide_before_grasp(self.miss_pending, key_of, BOTTLE_SLIDE, "bottle_slid")
         if last is None:
             return
-        near: list[tuple[float, str]] = []
-        for name in self.bottles:
-            o = self.objects[key_of(name)]
-            if name in self.poured or not last > o.grasp_width - 0.004 >= width:
-                continue
-            d = o.grasp_point() - self.ee_pos
-            if np.hypot(d[0], d[1]) < MISS_ACROSS and abs(d[2]) < MISS_HEIGHT:
-                near.append((float(np.hypot(d[0], d[1])), name))
+        waiting = [n for n in self.bottles if n not in self.poured]
+        near = self.closed_beside(waiting, key_of, last, MISS_ACROSS, MISS_HEIGHT)
         if near:
             self.missed += 1
             self.missed_bottle = min(near)[1]

@@ -210,18 +210,14 @@ class TomatoEggEnv(TabletopEnv):
         self.slide_before_grasp(self.miss_pending, str, BOTTLE_SLIDE, "bottle_slid")
         if last is None:
             return
-        for key in BOTTLES:
-            o = self.objects[key]
-            if key in self.poured or not last > o.grasp_width - 0.004 >= width:
-                continue
-            d = o.grasp_point() - self.ee_pos
-            if np.hypot(d[0], d[1]) < 0.07 and abs(d[2]) < 0.04:
-                self.failure_active = True
-                self.missed += 1
-                self.missed_bottle = key
-                self.emit("failure", what=f"{key}_grasp_missed")
-                self.mark_reasoning("failure", self.reasoning(failure=True))
-                return
+        near = self.closed_beside([k for k in BOTTLES if k not in self.poured], str, last)
+        if near:  # the first in BOTTLES' order
+            key = near[0][1]
+            self.failure_active = True
+            self.missed += 1
+            self.missed_bottle = key
+            self.emit("failure", what=f"{key}_grasp_missed")
+            self.mark_reasoning("failure", self.reasoning(failure=True))
 
     def update_task(self) -> None:
         self._grasp_misses()
