@@ -5,7 +5,10 @@ Robot demonstrations pick up objects of the catalogue's ``seen_robot`` split onl
 vision-language data (``onetwovla-synth-vl``) also shows the ``seen_vl_only`` objects; ``unseen``
 objects appear in neither. Both methods are the same tiny OneTwoVLA recipe; OneTwoVLA-VL draws
 ``vl_ratio`` of each batch from the synthetic data. Evaluation puts the target in each split in
-turn (distractors from ``seen_robot``), on held-out seeds.
+turn (distractors from ``seen_robot``), on held-out seeds. The task file
+(``recipes/task/grounding_open_world.yaml``) gives the object tokens where the prefix names them
+(``object_mentions``) and the near-field features; ``--override object_mentions=false`` runs
+without the first.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/open_world_grounding.py --root runs/open_world \\
         --episodes 300 --vl-samples 4000 --train-minutes 12 --eval-episodes 20 [--override KEY=VALUE]

@@ -219,6 +219,11 @@ class OneTwoTokenizer:
             )
         return ids
 
+    def line_break_ids(self) -> list[int]:
+        """Ids of the tokens whose text holds a line break (special tokens excluded): what ends the
+        prefix's instruction line (``OneTwoVLAConfig.line_break_tokens``)."""
+        return [i for i in range(len(self.hf)) if i not in self._special_set and "\n" in self.hf.decode([i])]
+
     def save(self, directory: str | os.PathLike) -> None:
         """Write a standard tokenizer directory plus ``onetwovla_tokenizer.json`` (special ids)."""
         directory = Path(directory)

@@ -198,6 +198,19 @@ class OneTwoVLAConfig:
     alike and learn together, as a pretrained VLM's image features already align with the words
     for what they show. The tokenizer must encode each name to these ids inside sentences
     (``OneTwoTokenizer.build``'s ``isolate``); the recipes build both with ``object_names=true``."""
+    mention_tokens: tuple[tuple[int, ...], ...] = ()
+    """Token ids of each object category's name for the mention feature, category ids
+    1..``num_object_categories`` in order (``()``: off). When set, an object token also carries a
+    learned embedding of where the prefix text names its category: in the instruction line, first
+    after it, later after it (``ObjectEncoder.mention_codes``). The reasoning R of a grounding task
+    names its target first ("I need to pick up the banana, which ..."), so the actions can follow
+    the object the reasoning names whatever its category; the object rows of pi0-style models have
+    no such link (not in the paper, off by default; the recipes' ``object_mentions=true``). The
+    tokenizer must encode each name to these ids inside sentences (``OneTwoTokenizer.build``'s
+    ``isolate``)."""
+    line_break_tokens: tuple[int, ...] = ()
+    """Token ids that hold a line break: the first one in the prefix ends the instruction line
+    (``OneTwoTokenizer.line_break_ids``). Used by ``mention_tokens``."""
     num_cameras: int = 2
     """Cameras per observation, in ``keys.CAMERAS`` order."""
     image_size: int = 64
@@ -287,20 +300,28 @@ class OneTwoVLAConfig:
         near, scales = near_features(self.object_near_columns, self.object_near_scales, self.object_dim)
         object.__setattr__(self, "object_near_columns", near)
         object.__setattr__(self, "object_near_scales", scales)
-        names = tuple(tuple(int(i) for i in ids) for ids in self.category_tokens)
-        object.__setattr__(self, "category_tokens", names)
-        if names:
+        for name_field in ("category_tokens", "mention_tokens"):
+            names = tuple(tuple(int(i) for i in ids) for ids in getattr(self, name_field))
+            object.__setattr__(self, name_field, names)
+            if not names:
+                continue
             if len(names) != self.num_object_categories:
                 raise ValueError(
-                    f"category_tokens holds {len(names)} names, num_object_categories is "
+                    f"{name_field} holds {len(names)} names, num_object_categories is "
                     f"{self.num_object_categories} (one name per category id 1..num_object_categories)"
                 )
             for cat, ids in enumerate(names, start=1):
                 if any(not 0 <= i < self.vocab_size for i in ids):
                     raise ValueError(
-                        f"category_tokens[{cat - 1}] (category {cat}): {list(ids)} must be token ids in "
+                        f"{name_field}[{cat - 1}] (category {cat}): {list(ids)} must be token ids in "
                         f"[0, vocab_size={self.vocab_size})"
                     )
+        breaks = tuple(int(i) for i in self.line_break_tokens)
+        object.__setattr__(self, "line_break_tokens", breaks)
+        if any(not 0 <= i < self.vocab_size for i in breaks):
+            raise ValueError(
+                f"line_break_tokens {list(breaks)} must be token ids in [0, vocab_size={self.vocab_size})"
+            )
         if self.num_cameras > len(keys.CAMERAS):
             raise ValueError(
                 f"num_cameras ({self.num_cameras}) > cameras named in keys.CAMERAS {keys.CAMERAS}"

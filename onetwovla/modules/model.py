@@ -162,6 +162,8 @@ class OneTwoVLA(nn.Module):
                 config.object_category_norm,
                 config.object_near_columns,
                 config.object_near_scales,
+                config.mention_tokens,
+                config.line_break_tokens,
             )
         if config.state_token:
             self.state_token = nn.Linear(config.state_dim, b.width)
@@ -314,6 +316,7 @@ class OneTwoVLA(nn.Module):
                 masks.append(torch.ones(feats.shape[:2], dtype=torch.bool, device=feats.device))
         if c.uses_objects:
             names = self.objects.name_embeddings(self.backbone.embed) if self.objects.named else None
+            mentions = self.objects.mention_codes(tokens, tmask) if self.objects.mentions else None
             for frame, _, obj_key in frames:
                 rows = _require(td, obj_key, owner).float()
                 if rows.ndim != 3 or rows.shape[1] != c.max_objects:
@@ -321,7 +324,7 @@ class OneTwoVLA(nn.Module):
                         f"{obj_key}: expected shape (B, {c.max_objects}, {c.object_dim}), "
                         f"got {tuple(rows.shape)}"
                     )
-                tok, m = self.objects(rows, frame, obj_key, name_embed=names)
+                tok, m = self.objects(rows, frame, obj_key, name_embed=names, mentions=mentions)
                 if c.drop_empty_slots and c.positions == "packed":  # "slots" keeps every slot's position
                     tok, m = _drop_empty_slots(tok, m)
                 parts.append(tok)

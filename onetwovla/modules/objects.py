@@ -23,6 +23,13 @@ decide a grasp are a tenth of a column's spread; at a scale of centimetres they 
 With ``category_tokens`` (``OneTwoVLAConfig.category_tokens``) the category part of a token is the
 mean of the category name's token embeddings, passed in by the model from its text embedding table
 (``forward(..., name_embed=...)``), instead of ``category_embed[id]``.
+
+With ``mention_tokens`` (``OneTwoVLAConfig.mention_tokens``) a token also carries
+``mention_embed[code]``: where the prefix text names the object's category (:meth:`mention_codes`).
+The code tells apart a name in the instruction line, the first name after it (the reasoning R and
+the interaction turns: "I need to pick up the banana, which ...") and a later one, so an action
+that follows the reasoning's first-named object does not depend on having seen that category in
+the robot data.
 """
 
 from __future__ import annotations
@@ -63,6 +70,30 @@ def near_features(
     return cols, scl
 
 
+MENTION_CODES = (
+    "unnamed",
+    "first after the instruction",
+    "later after the instruction",
+    "in the instruction",
+    "in the instruction, first after it",
+    "in the instruction, later after it",
+)
+"""What ``ObjectEncoder.mention_codes`` returns, by code: 3 * (named in the instruction line) + (0:
+not named after it, 1: the first category named after it, 2: named after it, later)."""
+
+
+def _name_table(num_categories: int, names: Sequence[Sequence[int]]) -> tuple[Tensor, Tensor]:
+    """Token ids of each category's name, (C + 1, L) padded, and their mask; row 0 (empty rows) and
+    unnamed categories have none."""
+    longest = max([1, *(len(ids) for ids in names)])
+    table = torch.zeros(num_categories + 1, longest, dtype=torch.long)
+    mask = torch.zeros(num_categories + 1, longest, dtype=torch.bool)
+    for cat, ids in enumerate(names, start=1):
+        table[cat, : len(ids)] = torch.as_tensor(list(ids), dtype=torch.long)
+        mask[cat, : len(ids)] = True
+    return table, mask
+
+
 class ObjectEncoder(nn.Module):
     def __init__(
         self,
@@ -74,17 +105,14 @@ class ObjectEncoder(nn.Module):
         category_norm: bool = False,
         near_columns: Sequence[int] = (),
         near_scales: Sequence[float] = (),
+        mention_tokens: Sequence[Sequence[int]] = (),
+        line_break_tokens: Sequence[int] = (),
     ) -> None:
         super().__init__()
         self.num_categories = num_categories
         self.named = bool(category_tokens)
         if self.named:  # one name per category id 1..num_categories (OneTwoVLAConfig checks it)
-            longest = max(1, max(len(ids) for ids in category_tokens))
-            table = torch.zeros(num_categories + 1, longest, dtype=torch.long)
-            mask = torch.zeros(num_categories + 1, longest, dtype=torch.bool)
-            for cat, ids in enumerate(category_tokens, start=1):
-                table[cat, : len(ids)] = torch.as_tensor(list(ids))
-                mask[cat, : len(ids)] = True
+            table, mask = _name_table(num_categories, category_tokens)
             # not saved: they follow the config; row 0 (empty rows) has no name and embeds to zero
             self.register_buffer("name_tokens", table, persistent=False)
             self.register_buffer("name_mask", mask, persistent=False)
@@ -109,6 +137,14 @@ class ObjectEncoder(nn.Module):
             inv = 1.0 / torch.tensor([float(v) for v in near_scales])
             self.register_buffer("near_inv_scale", inv, persistent=False)
             self.near_proj = nn.Linear(len(near) * len(near_scales), width)
+        self.mentions = bool(mention_tokens)
+        if self.mentions:  # not saved: they follow the config
+            table, mask = _name_table(num_categories, mention_tokens)
+            self.register_buffer("mention_names", table, persistent=False)
+            self.register_buffer("mention_mask", mask, persistent=False)
+            breaks = torch.tensor(sorted({int(i) for i in line_break_tokens}), dtype=torch.long)
+            self.register_buffer("line_breaks", breaks, persistent=False)
+            self.mention_embed = nn.Embedding(len(MENTION_CODES), width)
         keep = torch.ones(n)
         blank = feature_columns("reference_blank_columns", reference_blank, object_dim)
         keep[[i - keys.OBJ_FEATURES for i in blank]] = 0.0
@@ -177,6 +213,30 @@ class ObjectEncoder(nn.Module):
         cat = rows[..., keys.OBJ_CATEGORY].round().long().clamp(0, self.num_categories)
         return self._standardised(rows, frame, self.category_mean[cat], self.category_std[cat])
 
+    def mention_codes(self, text: Tensor, text_mask: Tensor) -> Tensor:
+        """(B, L) prefix token ids and their mask -> (B, C + 1) codes (``MENTION_CODES``): where each
+        category's name occurs as a run of its ids in the real tokens. The instruction line ends at
+        the first token holding a line break (``line_break_tokens``); the first category named after
+        it is the one whose first occurrence there starts earliest. Row 0 and unnamed categories
+        read 0."""
+        if not self.mentions:
+            raise RuntimeError("this ObjectEncoder has no mention_tokens")
+        names, nmask = self.mention_names, self.mention_mask  # (C + 1, N)
+        n, big = names.shape[1], text.shape[1]
+        ids = torch.where(text_mask.bool(), text, torch.full_like(text, -1))
+        windows = nn.functional.pad(ids, (0, n - 1), value=-1).unfold(1, n, 1)  # (B, L, N)
+        same = (windows[:, :, None, :] == names[None, None]) | ~nmask[None, None]
+        hit = same.all(-1) & nmask.any(-1)[None, None]  # (B, L, C + 1): a name starts at t
+        is_break = torch.isin(ids, self.line_breaks)  # all False when there are none
+        after = (is_break.long().cumsum(1) - is_break.long()) > 0  # past the first line break
+        in_instruction = (hit & ~after[..., None]).any(1)
+        pos = torch.arange(big, device=text.device)[None, :, None].expand_as(hit)
+        first_at = torch.where(hit & after[..., None], pos, big).amin(1)  # (B, C + 1)
+        named_after = first_at < big
+        first = named_after & (first_at == first_at.amin(1, keepdim=True))
+        later = named_after & ~first
+        return 3 * in_instruction.long() + first.long() + 2 * later.long()
+
     def name_embeddings(self, embed: Callable[[Tensor], Tensor]) -> Tensor:
         """(C + 1, W): each category name's mean token embedding under ``embed`` (token ids -> vectors,
         the model's text embedding); zero for row 0."""
@@ -187,10 +247,16 @@ class ObjectEncoder(nn.Module):
         return (e * w).sum(1) / w.sum(1).clamp_min(1.0)
 
     def forward(
-        self, rows: Tensor, frame: int, key: str = keys.OBJECTS, name_embed: Tensor | None = None
+        self,
+        rows: Tensor,
+        frame: int,
+        key: str = keys.OBJECTS,
+        name_embed: Tensor | None = None,
+        mentions: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """(B, K, D_obj) rows -> tokens (B, K, W) and mask (B, K) (True on non-empty rows).
-        ``name_embed`` ((C + 1, W), from :meth:`name_embeddings`) is required with ``category_tokens``."""
+        ``name_embed`` ((C + 1, W), from :meth:`name_embeddings`) is required with ``category_tokens``,
+        ``mentions`` ((B, C + 1), from :meth:`mention_codes`) with ``mention_tokens``."""
         if rows.shape[-1] != self.feature_proj.in_features + keys.OBJ_FEATURES:
             raise ValueError(
                 f"{key}: rows have width {rows.shape[-1]}, the model expects "
@@ -217,5 +283,9 @@ class ObjectEncoder(nn.Module):
             tokens = tokens + self.category_proj(self.category_features(rows, frame))
         if self.near:
             tokens = tokens + self.near_proj(self.near_features(rows, frame))
+        if self.mentions:
+            if mentions is None:
+                raise ValueError("ObjectEncoder with mention_tokens needs mentions (mention_codes)")
+            tokens = tokens + self.mention_embed(mentions.gather(1, cat))
         tokens = tokens + self.frame_embed.weight[frame]
         return tokens, cat > 0

@@ -16,6 +16,8 @@ tokenizer: phrase                          # phrase: byte BPE merging across wor
 vocab_size: 1024                           # tokenizer built from the dataset's texts
 object_names: false                        # object tokens carry their category name's text embedding
                                            # (the tokenizer keeps catalogue names whole); README "Notes on choices"
+object_mentions: null                      # object tokens carry where the prefix names them (instruction line,
+                                           # first or later after it); null: the task file's (README "Notes on choices")
 val_fraction: 0.1                          # episodes held out for the validation loss
 
 model:

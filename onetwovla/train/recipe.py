@@ -161,10 +161,12 @@ def model_config(
     sample_cfg: SampleConfig,
     overrides: Mapping | None = None,
     object_names: bool = False,
+    object_mentions: bool = False,
 ):
     """The model configuration of a recipe. ``object_names``: object tokens carry their catalogue
-    category's name embedding (``OneTwoVLAConfig.category_tokens``; ``tok`` built with the names
-    isolated, :func:`category_names`)."""
+    category's name embedding (``OneTwoVLAConfig.category_tokens``); ``object_mentions``: where the
+    prefix names it (``OneTwoVLAConfig.mention_tokens``). Either needs ``tok`` built with the names
+    isolated (:func:`category_names`)."""
     from onetwovla.envs.catalogue import NUM_CATEGORIES
 
     maker = _config_maker(size)
@@ -212,12 +214,15 @@ def model_config(
             f"model.size={size} (obs_mode {mcfg.obs_mode}) reads camera frames, but {bare} hold none: "
             "collect the dataset with cameras (onetwovla-collect cameras=true)"
         )
-    if object_names and sampler.object_dim > 0:
+    if (object_names or object_mentions) and sampler.object_dim > 0:
         names = category_names()  # ids 1..len(names); NUM_CATEGORIES keeps one more, unnamed
         ids = tuple(
             tuple(tok.name_ids(names[c - 1])) if c <= len(names) else () for c in range(1, NUM_CATEGORIES + 1)
         )
-        mcfg = replace(mcfg, category_tokens=ids)
+        if object_names:
+            mcfg = replace(mcfg, category_tokens=ids)
+        if object_mentions:
+            mcfg = replace(mcfg, mention_tokens=ids, line_break_tokens=tuple(tok.line_break_ids()))
     return mcfg
 
 
@@ -240,6 +245,16 @@ def reads_pixels(size: str, overrides: Mapping | None = None) -> bool:
     frames: the training data's frames are decoded only then."""
     mode = {k: v for k, v in dict(overrides or {}).items() if k == "obs_mode"}
     return _config_maker(size)(**mode).uses_pixels
+
+
+def object_mentions(cfg: Mapping) -> bool:
+    """Whether a recipe's object tokens carry where the prefix names them
+    (``OneTwoVLAConfig.mention_tokens``): the top-level ``object_mentions`` where it is set, else
+    the task file's (off where neither says)."""
+    value = cfg.get("object_mentions")
+    if value is None:
+        value = (cfg.get("task") or {}).get("object_mentions", False)
+    return bool(value)
 
 
 def category_names() -> list[str]:
@@ -327,6 +342,7 @@ def training_settings(cfg: Mapping) -> dict:
         "sample": _sample_settings(cfg.get("sample")),
         "train": {k: v for k, v in (cfg.get("train") or {}).items() if k not in _TRAIN_BOOKKEEPING},
         **{k: cfg.get(k) for k in ("tokenizer", "vocab_size", "object_names", "val_fraction")},
+        "object_mentions": object_mentions(cfg),
     }
 
 
@@ -381,6 +397,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     check_resume(run_dir, cfg)
     (run_dir / RECIPE_FILE).write_text(json.dumps(cfg, indent=2, default=str))
     object_names = bool(cfg.get("object_names", False))
+    mentions = object_mentions(cfg)
 
     size, overrides = cfg.get("model", {}).get("size", "tiny"), model_overrides(cfg)
     src = FrameSource.from_dataset(data_dir, images=reads_pixels(size, overrides))
@@ -395,7 +412,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
             cfg.get("tokenizer", "phrase"),
             corpus(anns),
             int(cfg.get("vocab_size", 1024)),
-            isolate=category_names() if object_names else (),
+            isolate=category_names() if object_names or mentions else (),
         )
         tok.save(tok_dir)
     scfg = _sample_config(cfg, method["prefix_mode"], tcfg.seed)
@@ -418,7 +435,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
         val_cfg = replace(val_cfg, vl_ratio=0.0)
     val = None if val_src is None else TrainingSampler([val_src], tok, val_cfg, scratch_dir=scratch / "val")
 
-    mcfg = model_config(size, tok, sampler, scfg, overrides, object_names)
+    mcfg = model_config(size, tok, sampler, scfg, overrides, object_names, mentions)
     torch.manual_seed(tcfg.seed)  # the initial weights follow the run's seed (a resumed run loads its own)
     model = OneTwoVLA(mcfg)
     model.set_normalization(sampler.stats())

@@ -270,3 +270,59 @@ def test_named_categories_embed_through_the_text_table(tmp_path):
     with torch.no_grad():
         a, b = model.embed_prefix(td)[0], loaded.embed_prefix(td)[0]
     torch.testing.assert_close(a, b)
+
+
+def test_object_mentions_mark_where_the_prefix_names_each_category(tmp_path):
+    """``mention_tokens``: a token carries whether its category is named in the instruction line,
+    first after it (the reasoning's target) or later; padding and unnamed categories read 0, and a
+    checkpoint rebuilds the tables from its config."""
+    from onetwovla.modules.objects import MENTION_CODES
+
+    # names: category 1 = (7, 8), 2 = (9,), 3 unnamed, 4 = (8,) (a suffix of category 1's name)
+    cfg = OneTwoVLAConfig.tiny(
+        max_objects=4,
+        num_object_categories=4,
+        mention_tokens=((7, 8), (9,), (), (8,)),
+        line_break_tokens=(20,),
+    )
+    model = OneTwoVLA(cfg)
+    enc = model.objects
+    text = torch.tensor(
+        [
+            [30, 9, 31, 20, 32, 7, 8, 33, 9, 0, 0],  # instruction names 2; after: 1, then 2 again
+            [30, 31, 20, 9, 32, 7, 33, 8, 7, 8, 9],  # after: 2 first, then 1 (7 8 at 8-9); 7 alone is not 1
+            [30, 7, 8, 31, 32, 33, 34, 35, 36, 37, 38],  # no line break: all in the instruction
+        ]
+    )
+    mask = torch.ones_like(text, dtype=torch.bool)
+    mask[0, 9:] = False
+    codes = enc.mention_codes(text, mask)
+    # columns: row 0 (empty), categories 1..4
+    assert codes.tolist() == [
+        [0, 1, 5, 0, 2],  # 1 first after the break (at 5); 4's name (8) at 6 and 2 at 8 come later
+        [0, 2, 1, 0, 2],
+        [0, 3, 0, 0, 3],
+    ]
+    assert MENTION_CODES[5] == "in the instruction, later after it"
+    masked = enc.mention_codes(text, mask & (torch.arange(11) < 6))  # 1's name cut at its second id
+    assert masked[0].tolist() == [0, 0, 3, 0, 0]
+
+    rows = torch.zeros(3, 4, cfg.object_dim)
+    rows[:, :, keys.OBJ_CATEGORY] = torch.tensor([1.0, 2.0, 3.0, 0.0])
+    rows[:, :, keys.OBJ_VISIBLE] = 1.0
+    plain, _ = enc(rows, 0, mentions=torch.zeros_like(codes))
+    marked, _ = enc(rows, 0, mentions=codes)
+    diff = marked - plain
+    torch.testing.assert_close(diff[0, 0], enc.mention_embed.weight[1] - enc.mention_embed.weight[0])
+    torch.testing.assert_close(diff[1, 1], enc.mention_embed.weight[1] - enc.mention_embed.weight[0])
+    torch.testing.assert_close(diff[:, 2], torch.zeros_like(diff[:, 2]))  # unnamed category
+    with pytest.raises(ValueError, match="mentions"):
+        enc(rows, 0)
+
+    td = cfg.fake_batch(2)
+    model.eval().save_pretrained(tmp_path / "m")
+    loaded = OneTwoVLA.from_pretrained(tmp_path / "m").eval()
+    assert loaded.config.mention_tokens == ((7, 8), (9,), (), (8,))
+    assert loaded.config.line_break_tokens == (20,)
+    with torch.no_grad():
+        torch.testing.assert_close(model.embed_prefix(td)[0], loaded.embed_prefix(td)[0])

@@ -83,6 +83,40 @@ def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, 
     assert summary["episodes"] == 1 and results[0].num_reasoning >= 1
 
 
+def test_object_mentions_follow_the_task_file_unless_the_command_says():
+    from onetwovla.train.recipe import object_mentions
+
+    assert object_mentions(compose(["task=grounding_open_world"]))
+    assert not object_mentions(compose(["task=grounding_open_world", "object_mentions=false"]))
+    assert not object_mentions(compose(["task=hotpot"]))
+    assert object_mentions(compose(["task=hotpot", "object_mentions=true"]))
+
+
+def test_object_mentions_read_the_reasoning_s_first_name(hotpot_dataset, tmp_path):
+    """``object_mentions=true``: the checkpoint holds each category's name ids and the tokenizer's
+    line-break ids, and the trained model marks the object the reasoning names first."""
+    from onetwovla.data.prompt import prefix_text
+    from onetwovla.data.tokenizer import OneTwoTokenizer
+    from onetwovla.envs.catalogue import by_name
+    from onetwovla.modules import OneTwoVLA
+
+    torch.set_num_threads(1)
+    cfg = compose(["object_mentions=true", f"root={tmp_path}", f"task.dataset={hotpot_dataset}", *TINY])
+    res = train_from_recipe(cfg)
+    model = OneTwoVLA.from_pretrained(res.checkpoint / "model").eval()
+    tok = OneTwoTokenizer.load(res.checkpoint / "model" / "tokenizer")
+    assert model.config.category_tokens == ()  # the names' embeddings stay off
+    assert model.config.line_break_tokens == tuple(tok.line_break_ids()) != ()
+    text = prefix_text("Dip the beef for me.", (), "Now I need to: Put the cabbage into the hotpot strainer.")
+    ids, mask = tok.encode_prefix(text, model.config.max_prefix_len)
+    codes = model.objects.mention_codes(torch.as_tensor(ids)[None], torch.as_tensor(mask)[None])[0]
+    beef, cabbage, strainer = (by_name(n).category_id for n in ("beef", "cabbage", "hotpot strainer"))
+    assert (codes[beef].item(), codes[cabbage].item(), codes[strainer].item()) == (3, 1, 2)
+    assert int((codes > 0).sum()) == 3
+    summary, _, _ = evaluate_from_recipe(cfg)
+    assert summary["episodes"] == 1
+
+
 @pytest.mark.slow
 def test_baselines_keep_pi0s_layout_without_state_token_or_reference_frame():
     from onetwovla.train.recipe import model_overrides
