@@ -404,18 +404,26 @@ class TabletopEnv(gym.Env):
             o.pos = o.pos + np.r_[d, 0.0]
             self.emit(event, what=name, shift=d.round(4).tolist())
 
-    def closed_beside(
-        self, names, key_of, last_width: float, across: float = 0.07, height: float = 0.04
+    def missed_grasps(
+        self, pending: set[str], waiting, key_of, slide: float, across: float = 0.07, height: float = 0.04
     ) -> list[tuple[float, str]]:
-        """Missed grasps detected on this frame: each object named in ``names`` (``key_of(name)``
-        is its key) whose grasp width the fingers just closed past (from ``last_width`` to now,
-        4 mm of slack) with the tool point within ``across`` m sideways and ``height`` m in height
-        of its grasp point, as ``(distance across, name)`` in the order given. The caller checks
-        that nothing is held."""
-        width, out = self.finger_width(), []
-        for name in names:
+        """One frame of a task's missed grasps, called from ``update_task`` on every frame. With
+        nothing held: the injected misses of ``pending`` slide away (:meth:`slide_before_grasp`,
+        event ``bottle_slid``), and the objects named in ``waiting`` (``key_of(name)`` is its key)
+        whose grasp width the fingers closed past since the last frame (4 mm of slack), with the
+        tool point within ``across`` m sideways and ``height`` m in height of their grasp point, are
+        returned as ``(distance across, name)`` in the order given: the task's detected misses."""
+        width, last = self.finger_width(), self._width_before
+        self._width_before = width
+        if self.held is not None:
+            return []
+        self.slide_before_grasp(pending, key_of, slide, "bottle_slid")
+        if last is None:
+            return []
+        out = []
+        for name in waiting:
             o = self.objects[key_of(name)]
-            if not last_width > o.grasp_width - 0.004 >= width:
+            if not last > o.grasp_width - 0.004 >= width:
                 continue
             d = o.grasp_point() - self.ee_pos
             if np.hypot(d[0], d[1]) < across and abs(d[2]) < height:
@@ -505,6 +513,7 @@ class TabletopEnv(gym.Env):
         self.ee_rot = np.eye(3)
         self.width_target = MAX_WIDTH
         self.held = None
+        self._width_before: float | None = None  # missed_grasps' finger width on the last frame
         self.human = None
         self.human_utterance, self.utterance_count = "", 0
         self.robot_speech, self.events, self.event_log = [], [], []

@@ -247,7 +247,7 @@ def reads_pixels(size: str, overrides: Mapping | None = None) -> bool:
     return _config_maker(size)(**mode).uses_pixels
 
 
-def object_mentions(cfg: Mapping) -> bool:
+def uses_object_mentions(cfg: Mapping) -> bool:
     """Whether a recipe's object tokens carry where the prefix names them
     (``OneTwoVLAConfig.mention_tokens``): the top-level ``object_mentions`` where it is set, else
     the task file's (off where neither says)."""
@@ -342,7 +342,7 @@ def training_settings(cfg: Mapping) -> dict:
         "sample": _sample_settings(cfg.get("sample")),
         "train": {k: v for k, v in (cfg.get("train") or {}).items() if k not in _TRAIN_BOOKKEEPING},
         **{k: cfg.get(k) for k in ("tokenizer", "vocab_size", "object_names", "val_fraction")},
-        "object_mentions": object_mentions(cfg),
+        "object_mentions": uses_object_mentions(cfg),
     }
 
 
@@ -397,7 +397,7 @@ def train_from_recipe(cfg: Mapping, progress: bool = False) -> TrainResult:
     check_resume(run_dir, cfg)
     (run_dir / RECIPE_FILE).write_text(json.dumps(cfg, indent=2, default=str))
     object_names = bool(cfg.get("object_names", False))
-    mentions = object_mentions(cfg)
+    mentions = uses_object_mentions(cfg)
 
     size, overrides = cfg.get("model", {}).get("size", "tiny"), model_overrides(cfg)
     src = FrameSource.from_dataset(data_dir, images=reads_pixels(size, overrides))

@@ -84,12 +84,12 @@ def test_object_names_tie_object_tokens_to_the_tokenizers_names(hotpot_dataset, 
 
 
 def test_object_mentions_follow_the_task_file_unless_the_command_says():
-    from onetwovla.train.recipe import object_mentions
+    from onetwovla.train.recipe import uses_object_mentions
 
-    assert object_mentions(compose(["task=grounding_open_world"]))
-    assert not object_mentions(compose(["task=grounding_open_world", "object_mentions=false"]))
-    assert not object_mentions(compose(["task=hotpot"]))
-    assert object_mentions(compose(["task=hotpot", "object_mentions=true"]))
+    assert uses_object_mentions(compose(["task=grounding_open_world"]))
+    assert not uses_object_mentions(compose(["task=grounding_open_world", "object_mentions=false"]))
+    assert not uses_object_mentions(compose(["task=hotpot"]))
+    assert uses_object_mentions(compose(["task=hotpot", "object_mentions=true"]))
 
 
 def test_object_mentions_read_the_reasoning_s_first_name(hotpot_dataset, tmp_path):

@@ -195,7 +195,6 @@ class CocktailEnv(TabletopEnv):
         self.poured: list[str] = []
         self.missed = 0
         self.missed_bottle: str | None = None
-        self._last_width: float | None = None
         self.pour_count: dict[str, int] = {}
         self.returned: list[str] = []
         self.wrong: str | None = None
@@ -278,15 +277,8 @@ class CocktailEnv(TabletopEnv):
     def _grasp_misses(self) -> None:
         """Injected misses (a bottle slides along its shelf as the gripper comes down on it) and
         detected ones (the fingers closed past a bottle's width beside it, nothing held)."""
-        width, last = self.finger_width(), self._last_width
-        self._last_width = width
-        if self.held is not None:
-            return
-        self.slide_before_grasp(self.miss_pending, key_of, BOTTLE_SLIDE, "bottle_slid")
-        if last is None:
-            return
         waiting = [n for n in self.bottles if n not in self.poured]
-        near = self.closed_beside(waiting, key_of, last, MISS_ACROSS, MISS_HEIGHT)
+        near = self.missed_grasps(self.miss_pending, waiting, key_of, BOTTLE_SLIDE, MISS_ACROSS, MISS_HEIGHT)
         if near:
             self.missed += 1
             self.missed_bottle = min(near)[1]

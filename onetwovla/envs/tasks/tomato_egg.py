@@ -160,7 +160,6 @@ class TomatoEggEnv(TabletopEnv):
         self.miss_pending = {k for k in BOTTLES if rng.random() < p_miss} if p_miss > 0 else set()
         self.missed = 0
         self.missed_bottle: str | None = None
-        self._last_width: float | None = None
         self.failure_active = False
         self._set_food_colour((0.3, 0.3, 0.32))
         self.instruction = "Make me a plate of tomato-egg scramble."
@@ -203,14 +202,9 @@ class TomatoEggEnv(TabletopEnv):
     def _grasp_misses(self) -> None:
         """Injected misses (a bottle slides as the gripper comes down on it) and detected ones (the
         fingers closed past a bottle's width beside it, nothing held)."""
-        width, last = self.finger_width(), self._last_width
-        self._last_width = width
-        if self.held is not None:
-            return
-        self.slide_before_grasp(self.miss_pending, str, BOTTLE_SLIDE, "bottle_slid")
-        if last is None:
-            return
-        near = self.closed_beside([k for k in BOTTLES if k not in self.poured], str, last)
+        near = self.missed_grasps(
+            self.miss_pending, [k for k in BOTTLES if k not in self.poured], str, BOTTLE_SLIDE
+        )
         if near:  # the first in BOTTLES' order
             key = near[0][1]
             self.failure_active = True
